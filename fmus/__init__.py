@@ -1,0 +1,1 @@
+"""heactv.fmus: thin pythonfmu shims around heactv.components, and their build."""

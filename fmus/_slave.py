@@ -1,0 +1,241 @@
+"""The shared FMI side of every heactv FMU: one pythonfmu slave around one Subsystem.
+
+FMI vocabulary lives here (value references, causality, fmi2Discard); the physics
+lives in :mod:`heactv.components`.  A shim module only names its subsystem::
+
+    class HeactvTerrain(SubsystemSlave):
+        model_class = Terrain
+        description = "Peat terramechanics (Wong; P1 Eqs. 5-9)"
+
+What the base class does:
+
+* declares every parameter of the subsystem's frozen dataclass (``causality=parameter``,
+  ``variability=fixed``), every input and every output (``initial=exact``), with the unit
+  both as an FMI ``unit`` attribute (and ``<UnitDefinitions>``) and in the description;
+* writes the ModelStructure with the *real* direct-feedthrough dependencies of each
+  output, so masters can detect algebraic loops;
+* builds the parameter dataclass in ``exit_initialization_mode`` (an invalid value is
+  logged with its name, value and valid range and the call returns fmi2Error);
+* ``do_step(t, h)`` calls :meth:`Subsystem.advance` (fixed internal step, time
+  ``t + k h/n``, never accumulated); a model that cannot take the step (non-finite
+  state or output, a :class:`~heactv.components.errors.HeactvError`) logs why and
+  returns False, i.e. fmi2Discard, with its state unchanged, so a master may retry
+  with a smaller step;
+* saves and restores *all* state with deep copies; serializes with pickle.
+
+Status mapping (pythonfmu 0.7.0): a False return from ``do_step`` is fmi2Discard; a
+Python exception escaping a callback is fmi2Fatal for ``do_step`` and fmi2Error for
+the initialization calls.  See docs/fmus.md.
+"""
+from __future__ import annotations
+
+import copy
+import ctypes
+import math
+import pickle
+import sys
+import traceback
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from ..components._subsystem import Subsystem
+from ..components.errors import HeactvError
+from ._units import base_units
+
+__all__ = ["SubsystemSlave"]
+
+
+class SubsystemSlave(Fmi2Slave):
+    """pythonfmu slave running one :class:`~heactv.components._subsystem.Subsystem`."""
+
+    model_class: ClassVar[type[Subsystem]]
+    description: ClassVar[str] = ""
+    author = "heactv developers"
+    license = "MIT"
+
+    def __init_subclass__(cls, **kwargs: Any):
+        super().__init_subclass__(**kwargs)
+        # pythonfmu 0.7.0's binary, on every fmi2Instantiate, re-executes the shim's
+        # source in the module's globals (which defines this class again) and then
+        # Py_DECREFs that globals dict although it only borrowed it: after a few
+        # instances the dict is freed and the host segfaults.  Give back exactly the
+        # reference it takes, each time the class statement runs.
+        module = sys.modules.get(cls.__module__)
+        if module is not None:
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(vars(module)))
+
+    def __init__(self, **kwargs: Any):
+        super().__init__(**kwargs)
+        # pythonfmu prepends the resources folder to sys.path on every instantiation
+        # and never removes it: keep one entry, so sys.path does not grow without bound.
+        if self.resources:
+            while sys.path.count(self.resources) > 1:
+                sys.path.remove(self.resources)
+        cls = self.model_class
+        self._pclass = cls.params_class
+        self._info = {i.name: i for i in self._pclass.info()}
+        self._pvalues: dict[str, Any] = {n: i.default for n, i in self._info.items()}
+        self._model: Subsystem = cls(self._pclass())
+        self._x = self._model.initial_state()
+        self._u = self._model.default_inputs()
+        self._y = self._model.outputs_of(0.0, self._x, self._u)
+        self._y_dirty = False
+        self._t = 0.0
+        self._start_time = 0.0
+        self._initialized = False
+        self._units: dict[str, str] = {}
+
+        for name, info in self._info.items():
+            self._register_parameter(name, info)
+        for i, sig in enumerate(cls.inputs):
+            self._units[sig.name] = sig.unit
+            self.register_variable(Real(
+                sig.name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                start=float(sig.start), description=f"{sig.description} [{sig.unit}]",
+                getter=lambda i=i: float(self._u[i]), setter=lambda v, i=i: self._set_input(i, v)),
+                nested=False)
+        for i, sig in enumerate(cls.outputs):
+            self._units[sig.name] = sig.unit
+            self.register_variable(Real(
+                sig.name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                initial=Fmi2Initial.exact, description=f"{sig.description} [{sig.unit}]",
+                getter=lambda i=i: self._output(i)), nested=False)
+
+    # -- variables -------------------------------------------------------------------
+    def _register_parameter(self, name: str, info: Any) -> None:
+        def getter(name=name):
+            return self._pvalues[name]
+
+        def setter(value, name=name):
+            self._pvalues[name] = value
+
+        common = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                      description=info.description(), getter=getter, setter=setter)
+        if info.kind is bool:
+            var = Boolean(name, start=bool(info.default), **common)
+        elif info.kind is int:
+            var = Integer(name, start=int(info.default), **common)
+        else:
+            var = Real(name, start=float(info.default), **common)
+            self._units[name] = info.unit
+        self.register_variable(var, nested=False)
+
+    def _set_input(self, i: int, value: float) -> None:
+        self._u[i] = value
+        self._y_dirty = True
+
+    def _output(self, i: int) -> float:
+        if self._y_dirty:
+            self._y = self._model.outputs_of(self._t, self._x, self._u)
+            self._y_dirty = False
+        return float(self._y[i])
+
+    # -- FMI calls ---------------------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None):
+        self._start_time = float(start_time)
+        self._t = float(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            params = self._pclass.from_flat(self._pvalues)
+            self._model = self.model_class(params)
+            self._x = self._model.initial_state()
+        except HeactvError as exc:
+            self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
+            raise
+        self._y_dirty = True
+        self._initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            x = self._model.advance(current_time, step_size, self._x, self._u)
+            t = current_time + step_size
+            y = self._model.outputs_of(t, x, self._u)
+            if not np.all(np.isfinite(y)):
+                bad = [s.name for s, v in zip(self.model_class.outputs, y) if not math.isfinite(v)]
+                raise HeactvError(f"output {', '.join(bad)} is non-finite at t={t!r} s")
+        except HeactvError as exc:
+            self.log(f"{self.instance_name}: step from t={current_time!r} s with h={step_size!r} s "
+                     f"rejected: {exc}", Fmi2Status.discard)
+            return False
+        except Exception:  # a bug: report it whole, the FMU becomes fatal
+            self.log(f"{self.instance_name}: internal error in do_step at t={current_time!r} s:\n"
+                     + traceback.format_exc(), Fmi2Status.fatal)
+            raise
+        self._x, self._y, self._t, self._y_dirty = x, y, t, False
+        return True
+
+    # -- FMU state: everything, deep-copied ------------------------------------------------
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {
+            "x": self._x.copy(), "u": self._u.copy(), "y": self._y.copy(), "y_dirty": self._y_dirty,
+            "t": self._t, "start_time": self._start_time, "initialized": self._initialized,
+            "pvalues": copy.deepcopy(self._pvalues), "params": self._model.params,
+            "extra": copy.deepcopy(self._model.get_extra_state()),
+        }
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        if state["params"] != self._model.params:
+            self._model = self.model_class(state["params"])
+        self._x = state["x"].copy()
+        self._u = state["u"].copy()
+        self._y = state["y"].copy()
+        self._y_dirty = state["y_dirty"]
+        self._t = state["t"]
+        self._start_time = state["start_time"]
+        self._initialized = state["initialized"]
+        self._pvalues = copy.deepcopy(state["pvalues"])
+        self._model.set_extra_state(copy.deepcopy(state["extra"]))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        return pickle.loads(state)
+
+    # -- model description ---------------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] = None) -> Element:  # noqa: B006 (pythonfmu signature)
+        root = super().to_xml(model_options or {})
+        self._add_units(root)
+        self._add_dependencies(root)
+        return root
+
+    def _add_units(self, root: Element) -> None:
+        used = sorted({u for u in self._units.values() if u not in ("", "1")})
+        if not used:
+            return
+        defs = Element("UnitDefinitions")
+        for unit in used:
+            exps, factor = base_units(unit)
+            u_el = SubElement(defs, "Unit", name=unit)
+            attrib = {k: str(v) for k, v in exps.items()}
+            if factor != 1.0:
+                attrib["factor"] = repr(factor)
+            SubElement(u_el, "BaseUnit", attrib)
+        children = list(root)
+        pos = next(i for i, c in enumerate(children) if c.tag == "CoSimulation") + 1
+        root.insert(pos, defs)
+        variables = root.find("ModelVariables")
+        for sv in variables:
+            unit = self._units.get(sv.get("name"))
+            real = sv.find("Real")
+            if unit and unit != "1" and real is not None:
+                real.set("unit", unit)
+
+    def _add_dependencies(self, root: Element) -> None:
+        index = {v.name: vr + 1 for vr, v in self.vars.items()}
+        outputs = root.find("ModelStructure/Outputs")
+        if outputs is None:
+            return
+        for unknown in outputs:
+            name = self.vars[int(unknown.get("index")) - 1].name
+            deps = self.model_class.feedthrough.get(name, ())
+            unknown.set("dependencies", " ".join(str(index[d]) for d in deps))
+            if deps:
+                unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))

@@ -1,0 +1,133 @@
+"""Build the heactv FMUs with pythonfmu.
+
+Each FMU carries the code it runs.  The builder copies ``components/`` and the FMI
+base (``_slave.py``, ``_units.py``) into the FMU's resources as a package whose name
+contains a hash of every carried file (``heactv_<hash>``), and rewrites the shim's
+``heactv.`` imports to that package.  The shim itself becomes the module
+``<shim>_<hash>``.  So two FMUs that carry different versions of a component, or an
+FMU loaded into a process that already imported :mod:`heactv`, never share code:
+Python caches modules by name, and the names differ whenever the code differs.
+
+Capability flags are set explicitly (pythonfmu's defaults are wrong for interop):
+needsExecutionTool=false, canGetAndSetFMUstate=true, canSerializeFMUstate=true.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Iterable
+
+from ..components.errors import HeactvError
+
+__all__ = ["SHIMS", "build_fmu", "build_all", "default_build_dir", "carried_hash"]
+
+HERE = Path(__file__).resolve().parent
+COMPONENTS = HERE.parent / "components" if (HERE.parent / "components" / "_subsystem.py").exists() \
+    else Path(__import__("heactv.components", fromlist=["x"]).__file__).resolve().parent
+FMI_BASE_FILES = ("_slave.py", "_units.py")
+
+#: subsystem name -> shim file in fmus/
+SHIMS: dict[str, str] = {
+    "terrain": "terrain_fmu.py",
+    "vehicle": "vehicle_fmu.py",
+    "plenum": "plenum_fmu.py",
+    "propeller": "propeller_fmu.py",
+    "electrical": "electrical_fmu.py",
+}
+
+_IMPORT = re.compile(r"^(\s*(?:from|import)\s+)heactv\.", re.MULTILINE)
+
+
+def default_build_dir() -> Path:
+    """``fmus/build/`` in a source checkout (git-ignored), else ``./fmus-build``."""
+    if (HERE / "build.py").exists() and (HERE.parent / "pyproject.toml").exists():
+        return HERE / "build"
+    return Path.cwd() / "fmus-build"
+
+
+def _carried_files(components_dir: Path, shim: Path) -> list[tuple[str, Path]]:
+    files = [(f"components/{p.name}", p) for p in sorted(components_dir.glob("*.py"))]
+    files += [(f"fmus/{name}", HERE / name) for name in FMI_BASE_FILES]
+    files.append(("shim", shim))
+    return files
+
+
+def carried_hash(components_dir: Path, shim: Path) -> str:
+    """12-hex-digit hash of everything an FMU carries (its code identity)."""
+    h = hashlib.sha256()
+    for arc, path in _carried_files(components_dir, shim):
+        h.update(arc.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def build_fmu(shim: str | Path, out_dir: str | Path | None = None, *,
+              components_dir: str | Path | None = None, fmu_name: str | None = None) -> Path:
+    """Build one FMU from a shim (a subsystem name of :data:`SHIMS` or a path).
+
+    Parameters
+    ----------
+    shim : str or Path
+        ``"terrain"`` etc., or the path of a shim script.
+    out_dir : path, optional
+        Destination folder (default :func:`default_build_dir`).
+    components_dir : path, optional
+        Folder of component modules to carry instead of ours (to build variants).
+    fmu_name : str, optional
+        File name of the FMU (default: the subsystem name, ``terrain.fmu``).
+
+    Returns
+    -------
+    Path of the ``.fmu`` file.
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    if isinstance(shim, str) and shim in SHIMS:
+        name, shim_path = shim, HERE / SHIMS[shim]
+    else:
+        shim_path = Path(shim).resolve()
+        name = shim_path.stem.removesuffix("_fmu")
+    if not shim_path.is_file():
+        raise HeactvError(f"FMU shim not found: {shim_path}")
+    comp = Path(components_dir).resolve() if components_dir else COMPONENTS
+    if not (comp / "_subsystem.py").is_file():
+        raise HeactvError(f"not a components folder (no _subsystem.py): {comp}")
+    out = Path(out_dir) if out_dir is not None else default_build_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    digest = carried_hash(comp, shim_path)
+    package = f"heactv_{digest}"
+    module = f"{shim_path.stem}_{digest}"
+
+    with tempfile.TemporaryDirectory(prefix="heactv_build_") as tmp:
+        stage = Path(tmp)
+        pkg = stage / package
+        (pkg / "components").mkdir(parents=True)
+        (pkg / "fmus").mkdir()
+        (pkg / "__init__.py").write_text(f'"""heactv code carried by this FMU (hash {digest})."""\n')
+        (pkg / "fmus" / "__init__.py").write_text("")
+        for arc, path in _carried_files(comp, shim_path)[:-1]:
+            shutil.copy2(path, pkg / arc)
+        script = stage / f"{module}.py"
+        script.write_text(_IMPORT.sub(lambda m: f"{m.group(1)}{package}.", shim_path.read_text()))
+        dest = out / f"{fmu_name or name}.fmu"
+        saved_path = list(sys.path)
+        saved_modules = set(sys.modules)
+        try:
+            FmuBuilder.build_FMU(script, dest=dest, project_files=[pkg],
+                                 needsExecutionTool=False, canGetAndSetFMUstate=True,
+                                 canSerializeFMUstate=True)
+        finally:
+            sys.path[:] = saved_path
+            for m in set(sys.modules) - saved_modules:
+                if m == module or m.startswith(package):
+                    del sys.modules[m]
+    return dest
+
+
+def build_all(out_dir: str | Path | None = None, names: Iterable[str] | None = None) -> dict[str, Path]:
+    """Build every FMU (or those named); returns ``{name: path}``."""
+    return {n: build_fmu(n, out_dir) for n in (names or SHIMS)}

@@ -1,0 +1,1 @@
+"""heactv.system: the co-simulation master, the SSP system description and the CLI."""
