@@ -1,0 +1,309 @@
+"""Air cushion (components/plenum.py, fmus/plenum_fmu.py, fmus/plenum_qs_fmu.py).
+
+The reference result tests/reference/plenum.csv is written by :func:`write_reference`
+(``python tests/test_plenum.py``) from :func:`reference_case`.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from heactv.components._subsystem import simulate
+from heactv.components.errors import ParameterError
+from heactv.components.plenum import (G, Plenum, PlenumParams, QuasiStaticPlenum, compression,
+                                      cushion_stiffness, fan_flow, final_pressure,
+                                      free_surface_stiffness, leak_gap, leakage_flow,
+                                      natural_frequency_fixed, natural_frequency_free,
+                                      series_stiffness, steady_state_pressure, total_heave)
+from heactv.fmus.build import build_fmu
+
+from _fmi import free, open_slave, run_series
+
+REFERENCE = Path(__file__).parent / "reference" / "plenum.csv"
+
+
+# -- reference case ------------------------------------------------------------------------
+def reference_case():
+    """Dynamic plenum with defaults, 0.4 s at h = 10 ms: fan spun up from 0 to 300 rad/s
+    command, the plate riding 0..10 mm above the ground and heaving (gap rate consistent)."""
+    times = np.round(np.arange(41) * 0.01, 12)
+    cmd = np.where(times < 0.2, 300.0, 220.0)
+    gap = 0.005 + 0.005 * np.sin(2 * np.pi * 2.5 * times)
+    rate = 0.005 * 2 * np.pi * 2.5 * np.cos(2 * np.pi * 2.5 * times)
+    return Plenum(PlenumParams(omega_fan0=250.0)), times, np.column_stack([cmd, gap, rate])
+
+
+def write_reference(path: Path = REFERENCE) -> None:
+    """Write the reference CSV: time, inputs, outputs (17 significant digits)."""
+    model, times, inputs = reference_case()
+    out = simulate(model, times, inputs)
+    names = ["time"] + [s.name for s in model.inputs] + [s.name for s in model.outputs]
+    np.savetxt(path, np.column_stack([times, inputs, out]), delimiter=",", header=",".join(names),
+               comments="", fmt="%.17g")
+
+
+def _read_reference():
+    data = np.genfromtxt(REFERENCE, delimiter=",", names=True)
+    return data
+
+
+# -- physics ------------------------------------------------------------------------------------
+def _run(model, u, t_end, h):
+    x = model.initial_state()
+    n = int(round(t_end / h))
+    xs = [x]
+    for k in range(n):
+        x = model.advance(k * h, h, x, u)
+        xs.append(x)
+    return np.array(xs)
+
+
+@pytest.mark.parametrize("cmd,gap", [(300.0, 0.0), (250.0, 0.01), (200.0, -0.02)])
+def test_dynamic_steady_state_is_eq11_balance(cmd, gap):
+    par = PlenumParams(omega_fan0=cmd)
+    model = Plenum(par)
+    xs = _run(model, np.array([cmd, gap, 0.0]), 1.0, 0.02)
+    h = leak_gap(gap, par)
+    p_ss = steady_state_pressure(cmd, h, par)
+    assert xs[-1, 0] == pytest.approx(p_ss, rel=1e-9)
+    # the closed form is the Eq. 11 balance: fan inflow = h L_c D_c sqrt(2 p / rho)
+    q_leak = h * par.L_c * par.D_c * math.sqrt(2 * p_ss / par.rho)
+    assert fan_flow(p_ss, cmd, par) == pytest.approx(q_leak, rel=1e-12)
+    assert leakage_flow(p_ss, h, par) == pytest.approx(q_leak, rel=1e-14)
+
+
+def test_default_fan_holds_about_3kPa():
+    par = PlenumParams()
+    p_ss = steady_state_pressure(par.omega_max, leak_gap(0.0, par), par)
+    assert 2900.0 < p_ss < 3200.0
+    # and the soft-patch load (~1.1 kN, ~2 kPa) is inside the command range
+    assert p_ss * par.A_C > 1100.0
+
+
+def test_leak_gap_seals_and_opens():
+    par = PlenumParams()
+    assert leak_gap(-0.1, par) == pytest.approx(par.h_c, abs=1e-6)  # eps^2/(4|g|) tail
+    assert leak_gap(0.05, par) == pytest.approx(par.h_c + 0.05, abs=2e-6)
+    assert leak_gap(0.0, par) == pytest.approx(par.h_c + par.gap_smooth / 2, rel=1e-15)
+
+
+def test_cushion_equations_15_to_24_with_numbers():
+    W_ac, A_C, h_i = 1100.0, 0.544, 0.30
+    p_f = final_pressure(W_ac, A_C)  # Eq. 17
+    assert p_f == pytest.approx(101325.0 + 1100.0 / 0.544, rel=1e-15)
+    assert p_f == pytest.approx(103347.0588235294, rel=1e-12)
+    k_C = cushion_stiffness(p_f, A_C, h_i)  # Eq. 18
+    assert k_C == pytest.approx(103347.0588235294 * 1.4 * 0.544 / 0.30, rel=1e-12)
+    assert k_C == pytest.approx(262363.7333, rel=1e-6)
+    dz = compression(W_ac, k_C)  # Eq. 19
+    assert dz == pytest.approx(1100.0 / 262363.7333, rel=1e-6)
+    assert dz == pytest.approx(4.19265e-3, rel=1e-5)
+    M = W_ac / G
+    f = natural_frequency_fixed(k_C, M)  # Eq. 20
+    assert f == pytest.approx(math.sqrt(262363.7333 / (1100 / 9.80665)) / (2 * math.pi), rel=1e-6)
+    assert f == pytest.approx(7.6968, rel=1e-4)
+    k_F = free_surface_stiffness(A_C)  # Eq. 21
+    assert k_F == pytest.approx(1000 * 9.80665 * 0.544, rel=1e-15)
+    k_T = series_stiffness(k_C, k_F)  # Eq. 22
+    assert 1 / k_T == pytest.approx(1 / k_C + 1 / k_F, rel=1e-14)
+    assert k_T < k_F < k_C  # the free surface is the soft spring (paper's statement)
+    assert total_heave(W_ac, k_C, k_F) == pytest.approx(W_ac / k_T, rel=1e-14)  # Eq. 23
+    f_free = natural_frequency_free(k_T, M)  # Eq. 24 with M_A = M_ac
+    assert f_free == pytest.approx(math.sqrt(k_T / (2 * M)) / (2 * math.pi), rel=1e-14)
+
+
+def test_outputs_k_cushion_and_f_fixed_use_absolute_pressure():
+    par = PlenumParams()
+    model = Plenum(par)
+    p = 1100.0 / par.A_C
+    y = model.output_dict(0.0, np.array([p, 0.0]), np.zeros(3))
+    k_C = cushion_stiffness(par.p_atm + p, par.A_C, par.h_i, par.n_poly)
+    assert y["k_cushion"] == pytest.approx(k_C, rel=1e-14)
+    assert y["f_fixed"] == pytest.approx(natural_frequency_fixed(k_C, 1100.0 / G), rel=1e-12)
+    assert y["F_lift"] == pytest.approx(1100.0, rel=1e-14)
+    assert model.output_dict(0.0, np.array([0.0, 0.0]), np.zeros(3))["f_fixed"] == 0.0
+
+
+def test_fan_power_chain():
+    par = PlenumParams(eta_fan=1.0, eta_motor=1.0)
+    model = Plenum(par)
+    y = model.output_dict(0.0, np.array([2000.0, 280.0]), np.array([280.0, 0.0, 0.0]))
+    # eta = 1 reproduces P1 Eq. 12, P_c = p Q
+    assert y["P_fan_electric"] == pytest.approx(2000.0 * y["Q_fan"], rel=1e-15)
+    par = PlenumParams()
+    y = Plenum(par).output_dict(0.0, np.array([2000.0, 280.0]), np.array([280.0, 0.0, 0.0]))
+    assert y["P_fan_electric"] == pytest.approx(y["P_fan_air"] / 0.6 / 0.85, rel=1e-14)
+
+
+@pytest.mark.parametrize("h", [1e-3, 5e-3, 2e-2])
+def test_pressure_never_negative_fan_stopped_gap_opening(h):
+    model = Plenum(PlenumParams(p0=3000.0, omega_fan0=0.0))
+    u = np.array([0.0, 0.05, 0.5])  # fan stopped, plate lifting off at 0.5 m/s
+    xs = _run(model, u, 0.2, h)
+    assert np.all(xs[:, 0] >= 0.0)
+    assert xs[-1, 0] == 0.0
+    # within a macro step too (sub-step results are clamped)
+    x = np.array([3000.0, 0.0])
+    for k in range(200):
+        x = model.advance(k * 1e-4, 1e-4, x, u)
+        assert x[0] >= 0.0
+
+
+def test_pressure_never_negative_decay_by_leakage():
+    model = Plenum(PlenumParams(p0=2000.0))
+    xs = _run(model, np.array([0.0, 0.0, 0.0]), 0.5, 0.02)
+    assert np.all(xs[:, 0] >= 0.0)
+    assert np.all(np.diff(xs[:, 0]) <= 0.0)  # monotone decay, no RK4 ringing near p = 0
+    assert xs[-1, 0] < 1.0
+
+
+@pytest.mark.parametrize("h", [1e-3, 2e-3, 5e-3, 1e-2, 2e-2])
+def test_rk4_stable_at_macro_steps_up_to_20ms(h):
+    """Spin-up from ambient at full speed: first-order pressure response, monotone, no
+    overshoot, and the same trajectory at every macro step (internal step 2e-4 s)."""
+    par = PlenumParams(omega_fan0=300.0)
+    model = Plenum(par)
+    u = np.array([300.0, 0.0, 0.0])
+    xs = _run(model, u, 0.2, h)
+    p_ss = steady_state_pressure(300.0, leak_gap(0.0, par), par)
+    assert np.all(np.diff(xs[:, 0]) >= 0.0)
+    assert np.all(xs[:, 0] <= p_ss * (1 + 1e-12))
+    assert xs[-1, 0] == pytest.approx(p_ss, rel=1e-9)
+    ref = _run(model, u, 0.2, 0.02)
+    assert xs[:: int(round(0.02 / h)), 0] == pytest.approx(ref[:, 0], rel=1e-9, abs=1e-9)
+
+
+def test_stable_with_heave_and_fan_stall():
+    """Compression beyond the fan shut-off pressure (no backflow) and back: bounded, finite."""
+    model = Plenum(PlenumParams(p0=3000.0, omega_fan0=300.0))
+    x = model.initial_state()
+    for k in range(100):
+        t = k * 0.02
+        rate = -0.05 if k < 50 else 0.05
+        x = model.advance(t, 0.02, x, np.array([300.0, 0.02 + rate * (t - 1.0), rate]))
+        assert np.all(np.isfinite(x)) and x[0] >= 0.0 and x[0] < 20000.0
+
+
+def test_quasi_static_equals_dynamic_steady_state():
+    par = PlenumParams(omega_fan0=260.0)
+    u = np.array([260.0, 0.004, 0.0])
+    dyn = Plenum(par)
+    xs = _run(dyn, u, 1.0, 0.02)
+    qs = QuasiStaticPlenum(par)
+    y_qs = qs.output_dict(0.0, np.array([260.0]), u)
+    y_dyn = dyn.output_dict(0.0, xs[-1], u)
+    for name in ("p_cushion", "F_lift", "Q_fan", "Q_leak", "P_fan_electric", "k_cushion", "f_fixed"):
+        assert y_qs[name] == pytest.approx(y_dyn[name], rel=1e-9), name
+    assert y_qs["p_cushion"] == pytest.approx(steady_state_pressure(260.0, leak_gap(0.004, par), par),
+                                              rel=1e-12)
+
+
+def test_quasi_static_volume_change_and_floor():
+    par = PlenumParams()
+    qs = QuasiStaticPlenum(par)
+    p0 = qs.pressure(300.0, np.array([300.0, 0.0, 0.0]))
+    assert qs.pressure(300.0, np.array([300.0, 0.0, -0.2])) > p0  # compression raises p
+    assert qs.pressure(300.0, np.array([300.0, 0.0, 0.1])) < p0
+    assert qs.pressure(300.0, np.array([300.0, 0.0, 5.0])) == 0.0  # lift-off faster than the fan
+    assert qs.pressure(0.0, np.array([0.0, 0.0, 0.0])) == 0.0
+    # fan stopped, plate pressed down: the squeezed air leaks out, Q_leak = -A_C dg/dt
+    p_sq = qs.pressure(0.0, np.array([0.0, 0.0, -0.01]))
+    assert leakage_flow(p_sq, leak_gap(0.0, par), par) == pytest.approx(0.01 * par.A_C, rel=1e-12)
+
+
+def test_fan_speed_lag_and_clip():
+    par = PlenumParams(tau_fan=0.5)
+    model = Plenum(par)
+    xs = _run(model, np.array([1000.0, 0.0, 0.0]), 0.5, 0.01)
+    assert xs[-1, 1] == pytest.approx(300.0 * (1 - math.exp(-1.0)), rel=1e-9)
+    xs = _run(model, np.array([-50.0, 0.0, 0.0]), 0.1, 0.01)
+    assert np.all(xs[:, 1] == 0.0)
+
+
+def test_feedthrough_declared():
+    assert Plenum.feedthrough == {"Q_leak": ("plate_gap",), "h_leak": ("plate_gap",)}
+    names = {s.name for s in Plenum.outputs}
+    assert set(QuasiStaticPlenum.feedthrough) == names - {"fan_speed"}
+    assert Plenum.outputs == QuasiStaticPlenum.outputs and Plenum.inputs == QuasiStaticPlenum.inputs
+    assert [s.name for s in Plenum.states] == ["p", "omega_fan"]
+    assert [s.name for s in Plenum.inputs] == ["fan_speed_cmd", "plate_gap", "plate_gap_rate"]
+
+
+@pytest.mark.parametrize("changes", [{"D_c": 0.0}, {"D_c": 1.5}, {"omega_fan0": 400.0},
+                                     {"A_C": 1.0}, {"rho": -1.0}, {"h_c": 0.0}])
+def test_invalid_parameters(changes):
+    with pytest.raises(ParameterError):
+        PlenumParams().replace(**changes)
+
+
+def test_reference_component():
+    model, times, inputs = reference_case()
+    out = simulate(model, times, inputs)
+    ref = _read_reference()
+    for j, s in enumerate(model.outputs):
+        np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+
+
+# -- FMUs -----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plenum_fmu")
+    return {"plenum": build_fmu("plenum", d), "plenum_qs": build_fmu("plenum_qs", d)}
+
+
+@pytest.mark.parametrize("name", ["plenum", "plenum_qs"])
+def test_fmu_validates(fmus, name):
+    assert validate_fmu(str(fmus[name])) == []
+
+
+@pytest.mark.parametrize("name,cls", [("plenum", Plenum), ("plenum_qs", QuasiStaticPlenum)])
+def test_fmu_equals_component(fmus, name, cls):
+    model, times, inputs = reference_case()
+    model = cls(model.params)
+    slave, vrs, _ = open_slave(fmus[name], parameters={"omega_fan0": 250.0})
+    try:
+        out = run_series(slave, vrs, [s.name for s in cls.inputs], [s.name for s in cls.outputs],
+                         times, inputs)
+    finally:
+        free(slave)
+    np.testing.assert_allclose(out, simulate(model, times, inputs), rtol=1e-12, atol=1e-12)
+    if cls is Plenum:
+        ref = _read_reference()
+        for j, s in enumerate(cls.outputs):
+            np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+
+
+def test_fmu_rollback_and_serialize(fmus):
+    slave, vrs, _ = open_slave(fmus["plenum"])
+    try:
+        names = [s.name for s in Plenum.outputs]
+        out_vr = [vrs[n] for n in names]
+        slave.setReal([vrs["fan_speed_cmd"], vrs["plate_gap"]], [300.0, 0.002])
+        for k in range(5):
+            slave.doStep(k * 0.02, 0.02)
+        state = slave.getFMUstate()
+        slave.doStep(0.1, 0.02)
+        y1 = slave.getReal(out_vr)
+        slave.setFMUstate(state)
+        slave.doStep(0.1, 0.02)
+        y2 = slave.getReal(out_vr)
+        assert y1 == y2  # bit-identical
+        blob = slave.serializeFMUstate(state)
+        slave.doStep(0.12, 0.02)
+        restored = slave.deSerializeFMUstate(blob)
+        slave.setFMUstate(restored)
+        slave.doStep(0.1, 0.02)
+        assert slave.getReal(out_vr) == y1
+        slave.freeFMUstate(state)
+        slave.freeFMUstate(restored)
+    finally:
+        free(slave)
+
+
+if __name__ == "__main__":
+    write_reference()
+    print(f"wrote {REFERENCE}")
