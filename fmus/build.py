@@ -35,8 +35,12 @@ SHIMS: dict[str, str] = {
     "terrain": "terrain_fmu.py",
     "vehicle": "vehicle_fmu.py",
     "plenum": "plenum_fmu.py",
+    "plenum_qs": "plenum_qs_fmu.py",
     "propeller": "propeller_fmu.py",
     "electrical": "electrical_fmu.py",
+    "controller": "controller_fmu.py",
+    "sensors": "sensors_fmu.py",
+    "estimator": "estimator_fmu.py",
 }
 
 _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)heactv\.", re.MULTILINE)
