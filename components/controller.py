@@ -168,6 +168,7 @@ class Controller(Subsystem):
     states = (
         Signal("xi_v", "m", "speed loop integrator (integral of v_ref - v)"),
         Signal("xi_z", "m.s", "cushion loop integrator (integral of z - z_ref)"),
+        Signal("v_bus_held", "V", "bus voltage sampled at the end of the last sub-step (ADC hold)", 12.0),
     )
     inputs = (
         Signal("v", "m/s", "ground speed"),
@@ -186,10 +187,10 @@ class Controller(Subsystem):
         Signal("thrust_cmd", "N", "propeller thrust command (= cushion drag estimate)"),
     )
     feedthrough = {
-        "track_voltage_cmd": ("v", "slip", "v_bus"),
+        "track_voltage_cmd": ("v", "slip"),
         "fan_speed_cmd": ("z",),
-        "prop_voltage_cmd": ("v", "p_cushion", "v_bus"),
-        "slip_limit_active": ("v", "slip", "v_bus"),
+        "prop_voltage_cmd": ("v", "p_cushion"),
+        "slip_limit_active": ("v", "slip"),
         "thrust_cmd": ("p_cushion",),
     }
 
@@ -214,7 +215,9 @@ class Controller(Subsystem):
 
     def _track(self, t: float, x: np.ndarray, u: np.ndarray):
         p = self.params
-        v, slip, v_bus = u[0], u[1], max(u[4], 0.0)
+        # the bus voltage acts through its sampled value (a state): no direct feedthrough,
+        # so controller -> motors -> battery -> controller is no algebraic loop
+        v, slip, v_bus = u[0], u[1], max(float(x[2]), 0.0)
         v_ref = self.v_reference(t)
         # speed PI: V_s = K_e n v_ref / r + kp (v_ref - v) + ki xi_v
         v_speed = self.emf_per_v * v_ref + p.kp_v * (v_ref - v) + p.ki_v * x[0]
@@ -246,7 +249,7 @@ class Controller(Subsystem):
         # Q = P_shaft / w + b w = k_T w (V + v_i / FM) + b w
         return p.k_T * w * (V + v_i / p.prop_FM) + p.b_prop * w
 
-    def _prop(self, u: np.ndarray):
+    def _prop(self, x: np.ndarray, u: np.ndarray):
         p = self.params
         if not p.prop_enable:
             return 0.0, 0.0
@@ -257,7 +260,7 @@ class Controller(Subsystem):
         # motor: w_m = n_p w, Q_m = Q / n_p, V = K_e w_m + R_a Q_m / K_t
         Q = self.prop_torque(w, thrust, u[0])
         volts = p.K_e_prop * p.gear_prop * w + p.R_a_prop * Q / (p.gear_prop * p.K_t_prop)
-        return thrust, min(max(volts, 0.0), max(u[4], 0.0))
+        return thrust, min(max(volts, 0.0), max(float(x[2]), 0.0))
 
     # -- Subsystem interface -----------------------------------------------------------------
     def derivatives(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -272,10 +275,16 @@ class Controller(Subsystem):
         dxi_z = (u[2] - p.z_ref)
         if p.ki_z > 0.0:
             dxi_z += (w_cmd - w_unsat) / (p.ki_z * p.T_aw_z)
-        return np.array([dxi_v, dxi_z])
+        return np.array([dxi_v, dxi_z, 0.0])
+
+    def update_discrete(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        # sample-and-hold of the bus voltage at the end of each sub-step
+        x = x.copy()
+        x[2] = float(u[4])
+        return x
 
     def outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         v_ref, _, v_cmd, active = self._track(t, x, u)
         _, w_cmd = self._fan(x, u)
-        thrust, v_prop = self._prop(u)
+        thrust, v_prop = self._prop(x, u)
         return np.array([v_cmd, w_cmd, v_prop, v_ref, self.slip_ref, float(active), thrust])

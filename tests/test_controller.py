@@ -186,6 +186,7 @@ def test_propeller_inverse_and_clipping():
     p = ControllerParams()
     ctl = Controller(p)
     x = ctl.initial_state()
+    x[2] = 48.0  # sampled bus voltage (state): a high bus so the inverse is not clipped
     pc, v_air = 600.0, 2.5
     y = ctl.outputs_of(0.0, x, np.array([v_air, 0.0, 0.0, pc, 48.0]))
     T = _out(y, "thrust_cmd")
@@ -197,7 +198,8 @@ def test_propeller_inverse_and_clipping():
         return p.K_e_prop * w + p.R_a_prop * ctl.prop_torque(w, p.k_T * w * w, v_air) / p.K_t_prop - V
     w = brentq(residual, 0.0, V / p.K_e_prop, xtol=1e-14)
     assert p.k_T * w * w == pytest.approx(T, rel=1e-9)
-    # clipped to the bus, never negative
+    # clipped to the (sampled) bus, never negative
+    x[2] = 12.0
     assert _out(ctl.outputs_of(0.0, x, np.array([0.0, 0.0, 0.0, 1e5, 12.0])), "prop_voltage_cmd") == 12.0
     assert _out(ctl.outputs_of(0.0, x, np.array([0.0, 0.0, 0.0, -50.0, 12.0])), "prop_voltage_cmd") == 0.0
 
@@ -219,18 +221,18 @@ def test_outputs_always_within_actuator_ranges():
     rng = np.random.default_rng(0)
     ctl = Controller()
     for _ in range(2000):
-        x = rng.normal(0.0, 2.0, size=2)
+        x = np.append(rng.normal(0.0, 2.0, size=2), rng.uniform(-1, 14))  # integrators, sampled bus
         u = np.array([rng.uniform(-1, 5), rng.uniform(-1, 1.0), rng.uniform(0, 0.3),
                       rng.uniform(-100, 5000), rng.uniform(-1, 14)])
         y = ctl.outputs_of(rng.uniform(0, 20), x, u)
-        vb = max(u[4], 0.0)
+        vb = max(x[2], 0.0)
         assert 0.0 <= y[0] <= vb and 0.0 <= y[2] <= vb
         assert 0.0 <= y[1] <= ctl.params.omega_fan_max
 
 
 def test_feedthrough_declared_exactly():
     ctl = Controller()
-    x = np.array([0.1, 0.01])
+    x = np.array([0.1, 0.01, 12.0])
     u0 = np.array([1.0, 0.01, 0.068, 800.0, 12.0])
     y0 = ctl.outputs_of(5.0, x, u0)
     names = [s.name for s in Controller.inputs]
@@ -266,9 +268,9 @@ def test_fmu_validates_and_declares_dependencies(fmu_path):
     from fmpy import read_model_description
     md = read_model_description(str(fmu_path))
     deps = {o.variable.name: sorted(d.name for d in o.dependencies) for o in md.outputs}
-    assert deps["track_voltage_cmd"] == sorted(["v", "slip", "v_bus"])
+    assert deps["track_voltage_cmd"] == sorted(["v", "slip"])
     assert deps["fan_speed_cmd"] == ["z"]
-    assert deps["prop_voltage_cmd"] == sorted(["v", "p_cushion", "v_bus"])
+    assert deps["prop_voltage_cmd"] == sorted(["v", "p_cushion"])
 
 
 def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path):

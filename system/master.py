@@ -1,0 +1,823 @@
+"""The co-simulation master on fmpy's ``FMU2Slave``.
+
+Algorithms (see docs/master.md for the details and the reasoning):
+
+* ``"jacobi"`` - fixed step: every FMU steps from the same exchanged values, then the
+  outputs are exchanged.  Multi-rate: component ``c`` steps at ``rate[c] * h`` from its
+  own communication points; its inputs are sampled there, and its outputs are
+  published (held for the others) only when it reaches its next communication point.
+* ``"gauss-seidel"`` - the FMUs step one after the other in the order of the
+  connection graph (topological order of the component graph; cycles are broken
+  deterministically, see :func:`gauss_seidel_order`); each uses the outputs at
+  ``t + h`` of those already stepped.
+
+Communication points are ``start + k*h`` (never accumulated).  Exchange at a
+communication point follows the direct-feedthrough dependency order of the outputs
+(from each FMU's ModelStructure), so feedthrough outputs are consistent with their
+inputs.  Cycles of direct feedthrough (algebraic loops) are refused, naming the loop,
+or iterated by fixed point with FMU state rollback when ``iterate_loops=True``.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import operator
+import re
+import time as _time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+from .description import Component, Connection, System, split_name
+from .errors import FMUFileError, SimulationError, SystemDescriptionError, UsageError
+from .fmu import STATUS_NAMES, FMUFile, Instance, RealPort, load_fmu
+from .results import CsvObserver, MemoryObserver, RunResult
+
+__all__ = ["Master", "simulate", "check_system", "find_algebraic_loops", "gauss_seidel_order",
+           "StopCondition", "load_system_fmus"]
+
+log = logging.getLogger("heactv.system.master")
+
+ALGORITHMS = ("jacobi", "gauss-seidel")
+
+
+# ----------------------------------------------------------------------------------------
+# stop condition
+# ----------------------------------------------------------------------------------------
+_OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt,
+        "==": operator.eq, "!=": operator.ne}
+
+
+@dataclass(frozen=True)
+class StopCondition:
+    """``variable op value``, e.g. ``StopCondition.parse("vehicle.x >= 50")``."""
+    variable: str
+    op: str
+    value: float
+
+    @classmethod
+    def parse(cls, text: str) -> "StopCondition":
+        m = re.fullmatch(r"\s*([\w.\[\]]+)\s*(>=|<=|==|!=|>|<)\s*([-+0-9.eE]+)\s*", str(text))
+        if not m:
+            raise UsageError(f"stop condition {text!r} is not of the form 'component.variable >= value'")
+        split_name(m.group(1), "stop condition variable")
+        try:
+            value = float(m.group(3))
+        except ValueError:
+            raise UsageError(f"stop condition {text!r}: {m.group(3)!r} is not a number") from None
+        return cls(m.group(1), m.group(2), value)
+
+    def __call__(self, value: float) -> bool:
+        return _OPS[self.op](value, self.value)
+
+    def __str__(self) -> str:
+        return f"{self.variable} {self.op} {self.value:g}"
+
+
+# ----------------------------------------------------------------------------------------
+# graph helpers
+# ----------------------------------------------------------------------------------------
+def _tarjan(nodes: Sequence[Any], succ: dict[Any, list[Any]]) -> list[list[Any]]:
+    """Strongly connected components, deterministic (iterative Tarjan).
+
+    Returned in reverse topological order (sinks first), as Tarjan produces them.
+    """
+    index: dict[Any, int] = {}
+    low: dict[Any, int] = {}
+    on: set[Any] = set()
+    stack: list[Any] = []
+    out: list[list[Any]] = []
+    counter = 0
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, iter(succ.get(root, ())))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            advanced = False
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(succ.get(w, ()))))
+                    advanced = True
+                    break
+                if w in on:
+                    low[v] = min(low[v], index[w])
+            if advanced:
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                scc = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    scc.append(w)
+                    if w == v:
+                        break
+                out.append(scc)
+    return out
+
+
+def _topo_sccs(nodes: Sequence[Any], succ: dict[Any, list[Any]]) -> list[list[Any]]:
+    """SCCs in topological order; ties broken by the position in ``nodes``."""
+    pos = {n: i for i, n in enumerate(nodes)}
+    sccs = _tarjan(nodes, succ)
+    comp_of = {n: i for i, s in enumerate(sccs) for n in s}
+    indeg = [0] * len(sccs)
+    csucc: list[set[int]] = [set() for _ in sccs]
+    for v in nodes:
+        for w in succ.get(v, ()):
+            a, b = comp_of[v], comp_of[w]
+            if a != b and b not in csucc[a]:
+                csucc[a].add(b)
+                indeg[b] += 1
+    import heapq
+    key = [min(pos[n] for n in s) for s in sccs]
+    ready = [(key[i], i) for i in range(len(sccs)) if indeg[i] == 0]
+    heapq.heapify(ready)
+    order = []
+    while ready:
+        _, i = heapq.heappop(ready)
+        order.append(sorted(sccs[i], key=pos.__getitem__))
+        for j in sorted(csucc[i]):
+            indeg[j] -= 1
+            if indeg[j] == 0:
+                heapq.heappush(ready, (key[j], j))
+    return order
+
+
+def _cycle_in(scc: list[Any], succ: dict[Any, list[Any]]) -> list[Any]:
+    """One cycle through the first node of a strongly connected component."""
+    members = set(scc)
+    start = scc[0]
+    # BFS from start back to start inside the SCC
+    prev: dict[Any, Any] = {}
+    frontier = [start]
+    seen = {start}
+    while frontier:
+        nxt = []
+        for v in frontier:
+            for w in succ.get(v, ()):
+                if w not in members:
+                    continue
+                if w == start:
+                    path = [v]
+                    while path[-1] != start:
+                        path.append(prev[path[-1]])
+                    return list(reversed(path))
+                if w not in seen:
+                    seen.add(w)
+                    prev[w] = v
+                    nxt.append(w)
+        frontier = nxt
+    return [start]
+
+
+def load_system_fmus(system: System) -> dict[str, FMUFile]:
+    """Load (extract once, parse) every component's FMU."""
+    out = {}
+    for name, comp in system.components.items():
+        try:
+            out[name] = load_fmu(comp.fmu)
+        except FMUFileError as exc:
+            raise FMUFileError(f"component {name!r}: {exc}") from None
+    return out
+
+
+def _port_graph(system: System, fmus: dict[str, FMUFile]):
+    """Nodes ``(comp, var)`` for outputs and inputs; edges output->input (connections)
+    and input->output (direct feedthrough)."""
+    nodes: list[tuple[str, str]] = []
+    succ: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for cname, fmu in fmus.items():
+        for v in fmu.variables.values():
+            if v.causality in ("input", "output"):
+                nodes.append((cname, v.name))
+        for out in fmu.outputs:
+            for u in fmu.feedthrough_inputs(out.name):
+                succ.setdefault((cname, u), []).append((cname, out.name))
+    for c in system.connections:
+        succ.setdefault((c.src_component, c.src_variable), []).append((c.dst_component, c.dst_variable))
+    return nodes, succ
+
+
+def find_algebraic_loops(system: System, fmus: dict[str, FMUFile] | None = None) -> list[list[str]]:
+    """Cycles of direct feedthrough: each as ``["a.y", "b.u", "b.y", "a.u"]`` (one cycle per
+    strongly connected component of the port graph)."""
+    fmus = fmus if fmus is not None else load_system_fmus(system)
+    nodes, succ = _port_graph(system, fmus)
+    loops = []
+    for scc in _topo_sccs(nodes, succ):
+        if len(scc) > 1 or scc[0] in succ.get(scc[0], ()):
+            loops.append([f"{c}.{v}" for c, v in _cycle_in(scc, succ)])
+    return loops
+
+
+def loop_text(loop: list[str]) -> str:
+    return " -> ".join(loop + [loop[0]])
+
+
+def gauss_seidel_order(system: System) -> list[str]:
+    """Component order for Gauss-Seidel: topological order of the component graph
+    (edge a -> b for each connection a.* -> b.*).  A cycle (mutually coupled components)
+    is broken deterministically: the components of a strongly connected group are
+    stepped in the order they are declared in the system, and groups/components that are
+    otherwise unordered keep declaration order too."""
+    names = list(system.components)
+    succ: dict[str, list[str]] = {}
+    for c in system.connections:
+        if c.src_component != c.dst_component:
+            lst = succ.setdefault(c.src_component, [])
+            if c.dst_component not in lst:
+                lst.append(c.dst_component)
+    return [n for scc in _topo_sccs(names, succ) for n in scc]
+
+
+def _convert(value: Any, var_type: str, where: str) -> Any:
+    try:
+        if var_type == "Real":
+            if isinstance(value, str):
+                value = value.strip()
+            v = float(value)
+            return v
+        if var_type in ("Integer", "Enumeration"):
+            if isinstance(value, str):
+                value = value.strip()
+                f = float(value)
+            else:
+                f = float(value)
+            if f != int(f):
+                raise ValueError
+            return int(f)
+        if var_type == "Boolean":
+            if isinstance(value, str):
+                s = value.strip().lower()
+                if s in ("1", "true", "yes", "on"):
+                    return True
+                if s in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError
+            if value in (0, 1, True, False):
+                return bool(value)
+            raise ValueError
+        return str(value)
+    except (TypeError, ValueError):
+        raise SystemDescriptionError(f"{where}: value {value!r} is not a valid {var_type}") from None
+
+
+def check_system(system: System, fmus: dict[str, FMUFile] | None = None, *,
+                 iterate_loops: bool = False, warn: bool = True) -> list[str]:
+    """Check the system before running; returns the warnings (also issued with ``warnings``).
+
+    Raises
+    ------
+    SystemDescriptionError
+        Unknown component/variable in a connection or parameter, wrong causality, type or
+        unit of a connection, more than one source for an input, an algebraic loop
+        (unless ``iterate_loops``), a value that does not convert to its variable's type.
+    """
+    fmus = fmus if fmus is not None else load_system_fmus(system)
+    src = system.source or system.name
+    msgs: list[str] = []
+    sources: dict[tuple[str, str], Connection] = {}
+    for c in system.connections:
+        for comp in (c.src_component, c.dst_component):
+            if comp not in fmus:
+                raise SystemDescriptionError(f"{src}: connection {c}: unknown component {comp!r}")
+        sv = fmus[c.src_component].variables.get(c.src_variable)
+        dv = fmus[c.dst_component].variables.get(c.dst_variable)
+        if sv is None:
+            raise SystemDescriptionError(f"{src}: connection {c}: component {c.src_component!r} "
+                                         f"has no variable {c.src_variable!r}")
+        if dv is None:
+            raise SystemDescriptionError(f"{src}: connection {c}: component {c.dst_component!r} "
+                                         f"has no variable {c.dst_variable!r}")
+        if sv.causality != "output":
+            raise SystemDescriptionError(f"{src}: connection {c}: source {c.src} has causality "
+                                         f"{sv.causality!r}, must be 'output'")
+        if dv.causality != "input":
+            raise SystemDescriptionError(f"{src}: connection {c}: target {c.dst} has causality "
+                                         f"{dv.causality!r}, must be 'input'")
+        if sv.type != dv.type:
+            raise SystemDescriptionError(f"{src}: connection {c}: type mismatch {sv.type} -> {dv.type}")
+        if sv.unit and dv.unit and sv.unit != dv.unit:
+            raise SystemDescriptionError(f"{src}: connection {c}: unit mismatch {sv.unit!r} -> {dv.unit!r}")
+        key = (c.dst_component, c.dst_variable)
+        if key in sources:
+            raise SystemDescriptionError(f"{src}: input {c.dst} has two sources: "
+                                         f"{sources[key].src} and {c.src}")
+        sources[key] = c
+    for cname, comp in system.components.items():
+        fmu = fmus[cname]
+        if not isinstance(comp.rate, int) or comp.rate < 1:
+            raise SystemDescriptionError(f"{src}: component {cname!r}: rate {comp.rate!r} must be a "
+                                         f"whole number >= 1")
+        for pname, value in comp.parameters.items():
+            v = fmu.variables.get(pname)
+            if v is None:
+                raise SystemDescriptionError(f"{src}: component {cname!r} has no parameter {pname!r}")
+            if v.causality not in ("parameter", "input", "calculatedParameter", "local") \
+                    or v.causality == "calculatedParameter":
+                raise SystemDescriptionError(f"{src}: {cname}.{pname} has causality {v.causality!r}, "
+                                             f"cannot be given a value")
+            _convert(value, v.type, f"{src}: {cname}.{pname}")
+        for sname, value in comp.start_values.items():
+            v = fmu.variables.get(sname)
+            if v is None:
+                raise SystemDescriptionError(f"{src}: component {cname!r} has no variable {sname!r}")
+            _convert(value, v.type, f"{src}: {cname}.{sname}")
+        for inp in fmu.inputs:
+            if (cname, inp.name) not in sources and inp.name not in comp.start_values \
+                    and inp.name not in comp.parameters:
+                msgs.append(f"input {cname}.{inp.name} is not connected and has no value "
+                            f"(uses its start value {inp.start!r})")
+    loops = find_algebraic_loops(system, fmus)
+    if loops and not iterate_loops:
+        raise SystemDescriptionError(f"{src}: algebraic loop of direct feedthrough: "
+                                     + "; ".join(loop_text(lp) for lp in loops)
+                                     + " (break it, or run with iterate_loops=True)")
+    if warn:
+        for m in msgs:
+            warnings.warn(m, stacklevel=3)
+            log.warning(m)
+    return msgs
+
+
+# ----------------------------------------------------------------------------------------
+# the master
+# ----------------------------------------------------------------------------------------
+class _Accessor:
+    """Fast typed get/set of one variable of one instance."""
+
+    __slots__ = ("inst", "port", "type", "name")
+
+    def __init__(self, inst: Instance, name: str):
+        self.inst = inst
+        self.name = name
+        self.type = inst.var(name).type
+        self.port = inst.port([name]) if self.type == "Real" else None
+
+    def get(self, t: float | None = None) -> Any:
+        if self.port is not None:
+            return self.inst.get_port(self.port, t)[0]
+        return self.inst.get(self.name)
+
+    def set(self, value: Any, t: float | None = None) -> None:
+        if self.port is not None:
+            self.port.values[0] = value
+            self.inst.set_port(self.port, t)
+        else:
+            self.inst.set(self.name, value)
+
+
+class Master:
+    """Run a :class:`~heactv.system.description.System`.
+
+    Parameters
+    ----------
+    system : System
+    step : float
+        Base communication step ``h`` [s] (default: ``system.step``).
+    stop_time, start_time : float, optional
+        Default: the system's experiment.
+    algorithm : "jacobi" or "gauss-seidel"
+    rates : dict, optional
+        ``{component: m}``: the component steps at ``m*h`` (multi-rate, Jacobi only).
+        Default: each component's ``rate``.
+    iterate_loops : bool
+        Iterate algebraic loops by fixed point (with FMU state rollback) instead of
+        refusing them; ``tolerance`` (relative+absolute on the loop inputs) and
+        ``max_iterations`` per step.
+    record : list of str, optional
+        ``component.variable`` names to record (default: every output).
+    out : path, optional
+        Result CSV (incremental); ``flush_every`` rows per flush.
+    keep_in_memory : bool
+        Also keep the rows in memory (``result.column(name)``).
+    stop_condition : str, StopCondition or callable(t, values) -> bool, optional
+        Stop before ``stop_time`` when true, e.g. ``"vehicle.x >= 50"``.
+    progress : callable(t, start, stop), optional
+        Called after each step.
+    """
+
+    def __init__(self, system: System, *, step: float | None = None, stop_time: float | None = None,
+                 start_time: float | None = None, algorithm: str = "jacobi",
+                 rates: dict[str, int] | None = None, iterate_loops: bool = False,
+                 tolerance: float = 1e-10, max_iterations: int = 100,
+                 record: Sequence[str] | None = None, out: str | Path | None = None,
+                 flush_every: int = 1, keep_in_memory: bool = True,
+                 stop_condition: Any = None, progress: Callable[[float, float, float], None] | None = None,
+                 check_finite: bool = True, debug_logging: bool = True,
+                 output_sampling: str = "consistent"):
+        self.system = system
+        self.h = float(step if step is not None else (system.step if system.step else 0.0))
+        self.start = float(start_time if start_time is not None else system.start_time)
+        self.stop = float(stop_time if stop_time is not None else system.stop_time)
+        if not (math.isfinite(self.h) and self.h > 0):
+            raise UsageError(f"step size must be > 0, got {self.h!r}")
+        if not (math.isfinite(self.stop) and self.stop > self.start):
+            raise UsageError(f"stop time {self.stop!r} must be greater than start time {self.start!r}")
+        if algorithm not in ALGORITHMS:
+            raise UsageError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+        self.algorithm = algorithm
+        self.rates = {n: c.rate for n, c in system.components.items()}
+        for n, m in (rates or {}).items():
+            system.component(n)
+            if isinstance(m, float) and m.is_integer():
+                m = int(m)
+            if not isinstance(m, int) or isinstance(m, bool) or m < 1:
+                raise UsageError(f"rate of component {n!r} must be a whole multiple (>= 1) of the "
+                                 f"base step, got {m!r}")
+            self.rates[n] = m
+        if algorithm == "gauss-seidel" and any(m != 1 for m in self.rates.values()):
+            raise UsageError("multi-rate stepping is implemented for the Jacobi algorithm only")
+        n_steps = (self.stop - self.start) / self.h
+        self.n_steps = int(round(n_steps))
+        if abs(n_steps - self.n_steps) > 1e-9 * max(1.0, n_steps):
+            raise UsageError(f"stop - start = {self.stop - self.start!r} s is not a whole multiple of "
+                             f"the step {self.h!r} s")
+        for n, m in self.rates.items():
+            if self.n_steps % m:
+                raise UsageError(f"component {n!r}: its step {m}*h = {m * self.h!r} s does not divide "
+                                 f"the run length {self.stop - self.start!r} s")
+        self.iterate_loops = iterate_loops
+        self.tolerance = float(tolerance)
+        self.max_iterations = int(max_iterations)
+        self.record_names = list(record) if record is not None else None
+        self.out = Path(out) if out is not None else None
+        self.flush_every = flush_every
+        self.keep_in_memory = keep_in_memory
+        if isinstance(stop_condition, str):
+            stop_condition = StopCondition.parse(stop_condition)
+        self.stop_condition = stop_condition
+        self.progress = progress
+        self.check_finite = check_finite
+        self.debug_logging = debug_logging
+        if output_sampling not in ("consistent", "after-step"):
+            raise UsageError(f"output_sampling must be 'consistent' or 'after-step', got {output_sampling!r}")
+        self.output_sampling = output_sampling
+        self._interrupt = False
+        self.instances: dict[str, Instance] = {}
+        self.result = RunResult(start_time=self.start, end_time=self.start)
+
+    def interrupt(self) -> None:
+        """Ask the run to stop after the current step (status "interrupted")."""
+        self._interrupt = True
+
+    # -- setup -------------------------------------------------------------------------
+    def _prepare(self) -> None:
+        sysm = self.system
+        self.fmus = load_system_fmus(sysm)
+        # plain Jacobi with outputs sampled after doStep delays every loop by one step
+        # (libcosim's semantics), so loops need no refusal/iteration there
+        self._plain = self.output_sampling == "after-step"
+        self.result.warnings = check_system(sysm, self.fmus, iterate_loops=self.iterate_loops or self._plain)
+        if self.stop_condition is not None and isinstance(self.stop_condition, StopCondition):
+            c, v = split_name(self.stop_condition.variable)
+            if c not in self.fmus or v not in self.fmus[c].variables:
+                raise UsageError(f"stop condition {self.stop_condition}: unknown variable "
+                                 f"{self.stop_condition.variable!r}")
+        self.names = list(sysm.components)
+        self.src_of: dict[tuple[str, str], tuple[str, str]] = {
+            (c.dst_component, c.dst_variable): (c.src_component, c.src_variable) for c in sysm.connections}
+        # output ports in direct-feedthrough dependency order (SCCs = loops)
+        nodes, succ = _port_graph(sysm, self.fmus)
+        self.port_order = _topo_sccs(nodes, succ)
+        self.loops = [s for s in self.port_order if len(s) > 1 or s[0] in succ.get(s[0], ())]
+        if self._plain:
+            self.loops = []
+        self.loop_components = sorted({c for s in self.loops for c, _ in s}, key=self.names.index)
+        if self.loop_components:
+            slow = [c for c in self.loop_components if self.rates[c] != 1]
+            if slow:
+                raise UsageError(f"components {', '.join(slow)} are in an algebraic loop: iterating a loop "
+                                 f"is implemented at the base step only (rate 1)")
+            for c in self.loop_components:
+                if not self.fmus[c].capabilities.get("canGetAndSetFMUstate"):
+                    raise SystemDescriptionError(
+                        f"component {c!r} is in an algebraic loop but its FMU cannot get/set its state "
+                        f"(canGetAndSetFMUstate is false), so the loop cannot be iterated")
+        self.loop_inputs = [(c, v) for s in self.loops for (c, v) in s
+                            if self.fmus[c].variables[v].causality == "input" and (c, v) in self.src_of]
+        if self.record_names is None:
+            self.record_names = [f"{c}.{v.name}" for c in self.names for v in self.fmus[c].outputs]
+        for r in self.record_names:
+            c, v = split_name(r, "recorded variable")
+            if c not in self.fmus:
+                raise UsageError(f"recorded variable {r!r}: unknown component {c!r}")
+            if v not in self.fmus[c].variables:
+                raise UsageError(f"recorded variable {r!r}: component {c!r} has no variable {v!r}")
+
+    def _instantiate(self) -> None:
+        for name in self.names:
+            inst = Instance(self.fmus[name], name, debug_logging=self.debug_logging)
+            self.instances[name] = inst
+            self.result.dostep_time_s[name] = 0.0
+            self.result.dosteps[name] = 0
+        self.acc: dict[tuple[str, str], _Accessor] = {}
+        for name in self.names:
+            fmu = self.fmus[name]
+            for v in fmu.variables.values():
+                if v.causality in ("input", "output"):
+                    self.acc[(name, v.name)] = _Accessor(self.instances[name], v.name)
+        for r in self.record_names:
+            key = tuple(split_name(r))
+            if key not in self.acc:
+                self.acc[key] = _Accessor(self.instances[key[0]], key[1])
+
+    def _apply_values(self, when: str) -> None:
+        """Parameters (fixed/tunable) and start values, after instantiate and in init mode."""
+        for name, comp in self.system.components.items():
+            inst = self.instances[name]
+            for pname, value in {**comp.start_values, **comp.parameters}.items():
+                var = inst.var(pname)
+                value = _convert(value, var.type, f"{name}.{pname}")
+                try:
+                    inst.set(pname, value)
+                except SimulationError as exc:
+                    raise SimulationError(f"setting {name}.{pname} = {value!r} ({when}) failed: {exc}",
+                                          component=name, time=self.start, log=list(inst.log)) from None
+
+    # -- exchange ----------------------------------------------------------------------
+    def _exchange(self, due: Iterable[str], t: float) -> None:
+        """At communication point ``t`` for the components in ``due``: set their inputs from
+        the published values and read (publish) their outputs, in feedthrough order."""
+        due = set(due)
+        pub = self.published
+        done: set[tuple[str, str]] = set()
+        if self.output_sampling == "after-step" and self._stepping:
+            # libcosim's semantics: outputs sampled right after doStep, then transferred
+            self._read_outputs([c for c in self.names if c in due], t)
+            self._set_inputs([c for c in self.names if c in due], t)
+            return
+        for scc in self.port_order:
+            for key in scc:
+                c = key[0]
+                if c not in due:
+                    continue
+                if key in self.input_keys:
+                    src = self.src_of.get(key)
+                    if src is not None and src in pub:  # (not yet published: inside a loop at init)
+                        val = pub[src]
+                        self.acc[key].set(val, t)
+                        self.inputs_now[key] = val
+                    done.add(key)
+                else:
+                    val = self.acc[key].get(t)
+                    if self.check_finite and isinstance(val, float) and not math.isfinite(val):
+                        inst = self.instances[c]
+                        raise SimulationError(f"FMU {c!r}: output {key[1]} = {val!r} is not finite at "
+                                              f"t={t!r} s", component=c, time=t, detail=key[1],
+                                              log=list(inst.log))
+                    pub[key] = val
+
+    def _do_step(self, name: str, t: float, h: float) -> None:
+        inst = self.instances[name]
+        t0 = _time.perf_counter()
+        st = inst.do_step(t, h)
+        self.result.dostep_time_s[name] += _time.perf_counter() - t0
+        self.result.dosteps[name] += 1
+        if st > 1:
+            label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
+            raise SimulationError(f"FMU {name!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
+                                  component=name, time=t, detail=label, log=list(inst.log))
+
+    def _step_loops(self, comps: list[str], t: float, h: float) -> None:
+        """Fixed-point iteration of the algebraic loops over one step.
+
+        The loop inputs are guessed (the values at ``t``), the loop FMUs step, their outputs
+        at ``t+h`` are read and mapped through the connections to new loop inputs; if these
+        differ by more than the tolerance, the FMU states are restored and the step is
+        repeated with the new inputs.  No getReal follows a setFMUstate without a doStep.
+        """
+        insts = {c: self.instances[c] for c in comps}
+        states = {c: insts[c].get_state() for c in comps}
+        try:
+            guess = {k: self.inputs_now.get(k, self.published[self.src_of[k]]) for k in self.loop_inputs}
+            for it in range(1, self.max_iterations + 1):
+                for k, v in guess.items():
+                    self.acc[k].set(v, t)
+                for c in comps:
+                    self._do_step(c, t, h)
+                self.result.loop_iterations += 1
+                outs = {self.src_of[k]: self.acc[self.src_of[k]].get(t + h) for k in self.loop_inputs}
+                new = {k: outs[self.src_of[k]] for k in self.loop_inputs}
+                err = max((abs(new[k] - guess[k]) / (1.0 + abs(new[k])) for k in new), default=0.0)
+                if not math.isfinite(err):
+                    raise SimulationError(f"algebraic loop iteration diverged (non-finite) at t={t!r} s",
+                                          time=t)
+                if err <= self.tolerance:
+                    for k, v in new.items():
+                        self.inputs_now[k] = v
+                    for src, v in outs.items():
+                        self.published[src] = v
+                    return
+                for c in comps:
+                    insts[c].set_state(states[c])
+                guess = new
+            raise SimulationError(f"algebraic loop ({', '.join(comps)}) did not converge in "
+                                  f"{self.max_iterations} iterations at t={t!r} s (last change {err:.3g}, "
+                                  f"tolerance {self.tolerance:g})", time=t, detail="loop")
+        finally:
+            for c in comps:
+                try:
+                    insts[c].free_state(states[c])
+                except Exception:  # pragma: no cover
+                    pass
+
+    def _init_loops(self, t: float) -> None:
+        """Initialization-mode fixed point: exchange until the loop inputs settle."""
+        for _ in range(self.max_iterations):
+            before = {k: self.inputs_now.get(k) for k in self.loop_inputs}
+            self._exchange(self.names, t)
+            err = max((abs(self.inputs_now[k] - before[k]) / (1.0 + abs(self.inputs_now[k]))
+                       if before[k] is not None else math.inf for k in self.loop_inputs), default=0.0)
+            if err <= self.tolerance:
+                return
+        raise SimulationError(f"algebraic loop initialization did not converge in {self.max_iterations} "
+                              f"iterations", time=t, detail="loop")
+
+    # -- run -----------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        """Run; returns the :class:`RunResult`.  On an FMU failure raises SimulationError
+        (with ``.result`` set, status "failed") after flushing the results and freeing
+        every instance."""
+        res = self.result
+        wall0 = _time.perf_counter()
+        observers: list[Any] = []
+        try:
+            self._stepping = False
+            self._prepare()
+            res.columns = ["time", *self.record_names]
+            if self.keep_in_memory:
+                res.memory = MemoryObserver(self.record_names)
+                observers.append(res.memory)
+            if self.out is not None:
+                observers.append(CsvObserver(self.out, self.record_names, self.flush_every))
+                res.csv_path = self.out
+            self._instantiate()
+            self.input_keys = {k for k in self.acc if self.fmus[k[0]].variables[k[1]].causality == "input"}
+            self.published: dict[tuple[str, str], Any] = {}
+            self.inputs_now: dict[tuple[str, str], Any] = {}
+            rec_keys = [tuple(split_name(r)) for r in self.record_names]
+            # initialization: values after instantiate, then in initialization mode
+            self._apply_values("after instantiate")
+            for n in self.names:
+                self.instances[n].setup_experiment(self.start, self.stop)
+            for n in self.names:
+                self.instances[n].enter_initialization_mode()
+            self._apply_values("in initialization mode")
+            if self.loops:
+                self._init_loops(self.start)
+            else:
+                self._exchange(self.names, self.start)
+            for n in self.names:
+                try:
+                    self.instances[n].exit_initialization_mode()
+                except SimulationError as exc:
+                    raise SimulationError(f"FMU {n!r}: fmi2ExitInitializationMode failed (invalid "
+                                          f"parameters?)", component=n, time=self.start,
+                                          detail=exc.detail, log=list(self.instances[n].log)) from None
+            # step mode at t0: exchange again (outputs now reflect the parameters)
+            self._stepping = self._plain
+            self._exchange_all(self.start)
+            self._stepping = True
+
+            order = gauss_seidel_order(self.system) if self.algorithm == "gauss-seidel" else self.names
+            h, start = self.h, self.start
+            cond = self.stop_condition
+            if isinstance(cond, StopCondition):
+                ckey = tuple(split_name(cond.variable))
+            res.status = "running"
+            k = 0
+            while True:
+                t = start + k * h
+                self._record(observers, t, rec_keys)
+                res.steps = k
+                res.end_time = t
+                if self.progress is not None:
+                    self.progress(t, start, self.stop)
+                if k >= self.n_steps:
+                    res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
+                    break
+                if cond is not None:
+                    hit = cond(self._value(ckey)) if isinstance(cond, StopCondition) else \
+                        cond(t, self._values_dict(rec_keys))
+                    if hit:
+                        res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
+                        break
+                if self._interrupt:
+                    res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+                    break
+                if self.algorithm == "jacobi":
+                    due = [n for n in self.names if k % self.rates[n] == 0]
+                    loop_due = [n for n in due if n in self.loop_components]
+                    for n in due:
+                        if n not in self.loop_components:
+                            self._do_step(n, t, self.rates[n] * h)
+                    if loop_due:
+                        self._step_loops(loop_due, t, h)
+                    t1 = start + (k + 1) * h
+                    self._exchange([n for n in self.names if (k + 1) % self.rates[n] == 0], t1)
+                else:
+                    t1 = start + (k + 1) * h
+                    stepped_loop = False
+                    for n in order:
+                        if n in self.loop_components:
+                            if not stepped_loop:
+                                self._set_inputs(self.loop_components, t)
+                                self._step_loops(self.loop_components, t, h)
+                                stepped_loop = True
+                                self._read_outputs(self.loop_components, t1)
+                            continue
+                        self._set_inputs([n], t)
+                        self._do_step(n, t, h)
+                        self._read_outputs([n], t1)
+                    self._exchange(self.names, t1)
+                k += 1
+        except SimulationError as exc:
+            res.status, res.reason = "failed", str(exc)
+            exc.result = res
+            raise
+        except KeyboardInterrupt:
+            res.status, res.reason = "interrupted", f"interrupted at t={res.end_time:g} s"
+            raise
+        finally:
+            for o in observers:
+                try:
+                    o.close()
+                except Exception:  # pragma: no cover
+                    pass
+            self._free()
+            res.wall_time_s = _time.perf_counter() - wall0
+        return res
+
+    def _exchange_all(self, t: float) -> None:
+        if self.loops:
+            # step mode at t0 (no FMU state was restored): iterate the exchange to a fixed point
+            self._init_loops(t)
+        else:
+            self._exchange(self.names, t)
+
+    def _set_inputs(self, comps: list[str], t: float) -> None:
+        for c in comps:
+            for v in self.fmus[c].inputs:
+                key = (c, v.name)
+                src = self.src_of.get(key)
+                if src is not None:
+                    val = self.published[src]
+                    self.acc[key].set(val, t)
+                    self.inputs_now[key] = val
+
+    def _read_outputs(self, comps: list[str], t: float) -> None:
+        for c in comps:
+            for v in self.fmus[c].outputs:
+                key = (c, v.name)
+                val = self.acc[key].get(t)
+                if self.check_finite and isinstance(val, float) and not math.isfinite(val):
+                    raise SimulationError(f"FMU {c!r}: output {v.name} = {val!r} is not finite at t={t!r} s",
+                                          component=c, time=t, detail=v.name, log=list(self.instances[c].log))
+                self.published[key] = val
+
+    def _value(self, key: tuple[str, str]) -> Any:
+        if key in self.published:
+            return self.published[key]
+        if key in self.inputs_now:
+            return self.inputs_now[key]
+        return self.acc[key].get()
+
+    def _values_dict(self, keys) -> dict[str, Any]:
+        return {f"{c}.{v}": self._value((c, v)) for c, v in keys}
+
+    def _record(self, observers, t: float, keys) -> None:
+        if not observers:
+            return
+        row = [self._value(k) for k in keys]
+        for o in observers:
+            o.write(t, row)
+
+    def _free(self) -> None:
+        """fmi2Terminate when possible, then fmi2FreeInstance; never unload the library."""
+        for name, inst in self.instances.items():
+            try:
+                if self.result.status in ("completed", "stopped", "interrupted"):
+                    inst.terminate()
+            except Exception:
+                pass
+            inst.free()
+        self.instances = {}
+
+
+def simulate(system: System, **kwargs: Any) -> RunResult:
+    """Run ``system`` with :class:`Master` (keyword arguments as for Master)."""
+    return Master(system, **kwargs).run()

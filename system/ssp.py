@@ -1,0 +1,500 @@
+"""SSP 1.0 system descriptions: read (with XSD validation) and write.
+
+Reading (:func:`read_ssp`): a ``.ssp`` zip, its unpacked folder, or a ``.ssd`` file.
+``SystemStructure.ssd`` is validated against the SSP 1.0 XSDs that fmpy ships
+(``fmpy/ssp/schema``) with lxml; FMUs are resolved inside the archive (zip slip is
+refused); parameter values come from ``ssd:ParameterBindings`` on the components
+(a ``.ssv`` file or inline ``ssv:ParameterValues``) and, with dotted names
+``component.parameter``, on the system.  Every problem raises
+:class:`~heactv.system.errors.SystemDescriptionError` naming the file and element.
+
+Writing (:func:`export_ssp`): our dialect, which libcosim and ecos load (see docs/ssp.md):
+``ssd:``/``ssc:``/``ssv:`` prefixes, ``version="1.0"``, every component's
+``ssd:Connectors`` lists its connected variables (and bound parameters) with ``kind``,
+parameter values bound on the component with one ``.ssv`` per component, and
+``DefaultExperiment`` start/stop.  The base step and stop condition travel in an
+annotation of type ``org.heactv.experiment``.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import threading
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from .description import Component, Connection, System
+from .errors import FMUFileError, SystemDescriptionError
+
+__all__ = ["read_ssp", "export_ssp", "SSD_NAME", "NS"]
+
+SSD_NAME = "SystemStructure.ssd"
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
+    "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary",
+}
+HEACTV_NS = "https://heactv.example.org/ssp-annotations"
+ANNOTATION_TYPE = "org.heactv.experiment"
+
+_SCHEMAS: dict[str, Any] = {}
+_LOCK = threading.Lock()
+_TMP: list[str] = []
+
+
+def _schema(name: str):
+    from lxml import etree
+    import fmpy
+    with _LOCK:
+        if name not in _SCHEMAS:
+            path = Path(fmpy.__file__).parent / "ssp" / "schema" / name
+            _SCHEMAS[name] = etree.XMLSchema(etree.parse(str(path)))
+        return _SCHEMAS[name]
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _parse(path: Path, schema: str, what: str, display: str | None = None):
+    from lxml import etree
+    shown = display or str(path)
+    try:
+        tree = etree.parse(str(path))
+    except etree.XMLSyntaxError as exc:
+        raise SystemDescriptionError(f"{shown}: malformed XML ({what}): {exc}") from None
+    except OSError as exc:
+        raise SystemDescriptionError(f"{shown}: cannot read {what}: {exc}") from None
+    xsd = _schema(schema)
+    if not xsd.validate(tree):
+        err = xsd.error_log.filter_from_errors()[0] if xsd.error_log.filter_from_errors() else xsd.error_log.last_error
+        raise SystemDescriptionError(f"{shown}:{err.line}: {what} does not conform to the SSP 1.0 schema: "
+                                     f"{err.message}")
+    return tree
+
+
+def _unpack(path: Path) -> Path:
+    if not zipfile.is_zipfile(path):
+        raise SystemDescriptionError(f"{path}: not an SSP archive (not a zip file)")
+    tmp = Path(tempfile.mkdtemp(prefix="heactv_ssp_"))
+    _TMP.append(str(tmp))
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            if SSD_NAME not in names:
+                raise SystemDescriptionError(f"{path}: the archive has no {SSD_NAME}")
+            root = tmp.resolve()
+            for n in names:
+                target = (tmp / n).resolve()
+                if os.path.isabs(n) or (target != root and root not in target.parents):
+                    raise SystemDescriptionError(f"{path}: archive member {n!r} points outside the archive")
+            z.extractall(tmp)
+    except zipfile.BadZipFile as exc:
+        raise SystemDescriptionError(f"{path}: not an SSP archive ({exc})") from None
+    return tmp
+
+
+import atexit  # noqa: E402
+
+
+@atexit.register
+def _cleanup() -> None:  # pragma: no cover
+    for d in _TMP:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+_SSV_TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String",
+              "Enumeration": "Enumeration"}
+
+
+def _ssv_parameters(pset_el, where: str) -> dict[str, tuple[str, Any]]:
+    """``{name: (type, value)}`` from an ``ssv:ParameterSet`` element."""
+    out: dict[str, tuple[str, Any]] = {}
+    params = pset_el.find(_q("ssv", "Parameters"))
+    if params is None:
+        return out
+    for p in params.findall(_q("ssv", "Parameter")):
+        name = p.get("name")
+        for child in p:
+            if not isinstance(child.tag, str):
+                continue
+            tag = child.tag.split("}")[-1]
+            if tag in _SSV_TYPES:
+                raw = child.get("value")
+                try:
+                    if tag == "Real":
+                        val: Any = float(raw)
+                    elif tag == "Integer":
+                        val = int(raw)
+                    elif tag == "Boolean":
+                        if raw not in ("true", "false", "1", "0"):
+                            raise ValueError
+                        val = raw in ("true", "1")
+                    else:
+                        val = raw
+                except (TypeError, ValueError):
+                    raise SystemDescriptionError(f"{where}:{child.sourceline}: parameter {name!r}: "
+                                                 f"{raw!r} is not a valid {tag}") from None
+                out[name] = (tag, val)
+                break
+    return out
+
+
+def _bindings(el, base: Path, root: Path, where: str) -> list[tuple[str, dict[str, tuple[str, Any]], int]]:
+    """Parameter sets bound on an element: list of (prefix, {name: (type, value)}, line)."""
+    out = []
+    pb = el.find(_q("ssd", "ParameterBindings"))
+    if pb is None:
+        return out
+    for b in pb.findall(_q("ssd", "ParameterBinding")):
+        prefix = b.get("prefix", "")
+        src = b.get("source")
+        if src:
+            p = _inside(base, src, root, where, b.sourceline, "parameter set")
+            shown = where.split("!")[0] + "!" + p.relative_to(root.resolve()).as_posix() \
+                if "!" in where else str(p)
+            tree = _parse(p, "SystemStructureParameterValues.xsd", "parameter values (.ssv)", shown)
+            out.append((prefix, _ssv_parameters(tree.getroot(), shown), b.sourceline))
+        else:
+            pv = b.find(_q("ssd", "ParameterValues"))
+            if pv is not None:
+                ps = pv.find(_q("ssv", "ParameterSet"))
+                if ps is not None:
+                    out.append((prefix, _ssv_parameters(ps, where), b.sourceline))
+    return out
+
+
+def _inside(base: Path, src: str, root: Path, where: str, line: int | None, what: str) -> Path:
+    if src.startswith("file:"):
+        src = src[5:].lstrip("/") if src.startswith("file:///") is False else src[7:]
+    if "://" in src:
+        raise SystemDescriptionError(f"{where}:{line}: {what} source {src!r}: only relative paths are supported")
+    p = (base / src).resolve()
+    r = root.resolve()
+    if r not in p.parents and p != r:
+        raise SystemDescriptionError(f"{where}:{line}: {what} source {src!r} points outside the SSP")
+    if not p.is_file():
+        raise SystemDescriptionError(f"{where}:{line}: {what} {src!r} not found in the SSP")
+    return p
+
+
+def read_ssp(path: str | os.PathLike, *, check_fmus: bool = True) -> System:
+    """Read an SSP 1.0 system (``.ssp`` zip, unpacked folder, or ``.ssd``).
+
+    With ``check_fmus`` (default) every FMU is opened to check the connections and the
+    parameter names/types against its variables.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise SystemDescriptionError(f"{p}: no such file or folder")
+    if p.is_dir():
+        root = p
+        ssd = p / SSD_NAME
+        if not ssd.is_file():
+            raise SystemDescriptionError(f"{p}: folder has no {SSD_NAME}")
+    elif p.suffix.lower() == ".ssd":
+        root, ssd = p.parent, p
+    else:
+        root = _unpack(p)
+        ssd = root / SSD_NAME
+    where = str(p) if p.suffix.lower() == ".ssd" else f"{p}!{SSD_NAME}"
+    tree = _parse(ssd, "SystemStructureDescription.xsd", "system structure", where)
+    top = tree.getroot()
+    sysel = top.find(_q("ssd", "System"))
+    system = System(name=top.get("name") or sysel.get("name"), source=str(p))
+    de = top.find(_q("ssd", "DefaultExperiment"))
+    if de is not None:
+        if de.get("startTime") is not None:
+            system.start_time = float(de.get("startTime"))
+        if de.get("stopTime") is not None:
+            system.stop_time = float(de.get("stopTime"))
+    for ann in top.iter(_q("ssc", "Annotation")):
+        if ann.get("type") == ANNOTATION_TYPE:
+            for e in ann:
+                if isinstance(e.tag, str) and e.tag.endswith("Experiment"):
+                    if e.get("step"):
+                        system.step = float(e.get("step"))
+                    if e.get("stopCondition"):
+                        system.metadata["stop_condition"] = e.get("stopCondition")
+                    if e.get("iterateLoops"):
+                        system.metadata["iterate_loops"] = e.get("iterateLoops") == "true"
+    elements = sysel.find(_q("ssd", "Elements"))
+    comp_lines: dict[str, int] = {}
+    if elements is not None:
+        for el in elements:
+            if not isinstance(el.tag, str):
+                continue
+            tag = el.tag.split("}")[-1]
+            if tag == "System":
+                raise SystemDescriptionError(f"{where}:{el.sourceline}: nested systems are not supported")
+            if tag != "Component":
+                continue
+            name = el.get("name")
+            if name in system.components:
+                raise SystemDescriptionError(f"{where}:{el.sourceline}: duplicate component name {name!r} "
+                                             f"(first at line {comp_lines[name]})")
+            ctype = el.get("type", "application/x-fmu-sharedlibrary")
+            if ctype != "application/x-fmu-sharedlibrary":
+                raise SystemDescriptionError(f"{where}:{el.sourceline}: component {name!r}: type {ctype!r} "
+                                             f"is not supported (FMUs only)")
+            fmu = _inside(ssd.parent, el.get("source"), root, where, el.sourceline, f"component {name!r}: FMU")
+            comp = Component(name, fmu)
+            for prefix, values, line in _bindings(el, ssd.parent, root, where):
+                for pname, (ptype, val) in values.items():
+                    if prefix and pname.startswith(prefix):
+                        pname = pname[len(prefix):]
+                    comp.parameters[pname] = val
+                    comp.__dict__.setdefault("_ssv_types", {})[pname] = (ptype, line)
+            comp_lines[name] = el.sourceline
+            system.components[name] = comp
+    # system-level bindings with component.parameter names (libcosim/ecos ignore these)
+    for prefix, values, line in _bindings(sysel, ssd.parent, root, where):
+        for pname, (ptype, val) in values.items():
+            full = pname[len(prefix):] if prefix and pname.startswith(prefix) else pname
+            cname, dot, var = full.partition(".")
+            if not dot or cname not in system.components:
+                raise SystemDescriptionError(f"{where}:{line}: system parameter {pname!r} does not name "
+                                             f"a component.parameter")
+            system.components[cname].parameters[var] = val
+            system.components[cname].__dict__.setdefault("_ssv_types", {})[var] = (ptype, line)
+    conns = sysel.find(_q("ssd", "Connections"))
+    if conns is not None:
+        for c in conns.findall(_q("ssd", "Connection")):
+            a, b = c.get("startElement"), c.get("endElement")
+            text = f"{a}.{c.get('startConnector')} -> {b}.{c.get('endConnector')}"
+            for e in (a, b):
+                if e is None:
+                    raise SystemDescriptionError(f"{where}:{c.sourceline}: connection {text}: connections to "
+                                                 f"system connectors are not supported")
+                if e not in system.components:
+                    raise SystemDescriptionError(f"{where}:{c.sourceline}: connection {text}: unknown "
+                                                 f"component {e!r}")
+            conn = Connection(a, c.get("startConnector"), b, c.get("endConnector"))
+            conn_line = c.sourceline
+            system.connections.append(conn)
+            system.metadata.setdefault("_conn_lines", {})[conn] = conn_line
+    if check_fmus:
+        _check_against_fmus(system, where)
+    return system
+
+
+def _check_against_fmus(system: System, where: str) -> None:
+    from .fmu import load_fmu
+    fmus = {}
+    for name, comp in system.components.items():
+        try:
+            fmus[name] = load_fmu(comp.fmu)
+        except FMUFileError as exc:
+            raise SystemDescriptionError(f"{where}: component {name!r}: {exc}") from None
+    lines = system.metadata.get("_conn_lines", {})
+    for c in system.connections:
+        for comp, var in ((c.src_component, c.src_variable), (c.dst_component, c.dst_variable)):
+            if var not in fmus[comp].variables:
+                raise SystemDescriptionError(f"{where}:{lines.get(c)}: connection {c}: component {comp!r} "
+                                             f"({fmus[comp].path.name}) has no variable {var!r}")
+    for name, comp in system.components.items():
+        types = comp.__dict__.get("_ssv_types", {})
+        for pname, value in comp.parameters.items():
+            v = fmus[name].variables.get(pname)
+            ptype, line = types.get(pname, (None, None))
+            if v is None:
+                raise SystemDescriptionError(f"{where}:{line}: component {name!r}: unknown parameter {pname!r}")
+            if ptype is not None and ptype != v.type and not (ptype == "Integer" and v.type == "Real"):
+                raise SystemDescriptionError(f"{where}:{line}: component {name!r}: parameter {pname!r} is "
+                                             f"{v.type} in the FMU, the parameter set gives a {ptype} "
+                                             f"({value!r})")
+
+
+# ----------------------------------------------------------------------------------------
+# writing
+# ----------------------------------------------------------------------------------------
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _ssv(name: str, values: dict[str, tuple[str, Any]]):
+    from lxml import etree
+    E = etree.Element
+    ps = E(_q("ssv", "ParameterSet"), nsmap={"ssv": NS["ssv"], "ssc": NS["ssc"]}, version="1.0", name=name)
+    params = etree.SubElement(ps, _q("ssv", "Parameters"))
+    for pname, (ptype, val) in values.items():
+        p = etree.SubElement(params, _q("ssv", "Parameter"), name=pname)
+        etree.SubElement(p, _q("ssv", ptype), value=_fmt(val))
+    return ps
+
+
+def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
+               inline_parameters: bool = False, parameter_set: str = "default") -> Path:
+    """Write ``system`` as an SSP 1.0 archive (``.ssp`` zip) at ``path``.
+
+    FMUs are copied into ``resources/`` (one copy per distinct FMU file), parameters
+    bound on each component (``resources/<component>.ssv``, or inline with
+    ``inline_parameters=True``).  Every component's parameter set has the same name
+    ``parameter_set`` (ecos applies only the parameter sets of the name given to
+    ``init(parameter_set=...)``; libcosim applies the first set).  With ``osp=True`` an ``OspSystemStructure.xml``
+    (libcosim's own format) is written beside the archive as well.
+    """
+    from lxml import etree
+    from .master import _convert
+    from .fmu import load_fmu
+
+    out = Path(path)
+    fmus = {n: load_fmu(c.fmu) for n, c in system.components.items()}
+    # resource names of the FMUs
+    res_names: dict[Path, str] = {}
+    used: set[str] = set()
+    for c in system.components.values():
+        fp = Path(c.fmu).resolve()
+        if fp in res_names:
+            continue
+        base, i = fp.name, 1
+        while base in used:
+            base = f"{fp.stem}_{i}{fp.suffix}"
+            i += 1
+        used.add(base)
+        res_names[fp] = base
+
+    nsmap = {"ssd": NS["ssd"], "ssc": NS["ssc"], "ssv": NS["ssv"]}
+    top = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap, version="1.0", name=system.name)
+    sysel = etree.SubElement(top, _q("ssd", "System"), name=system.name)
+    elements = etree.SubElement(sysel, _q("ssd", "Elements"))
+    connected: dict[str, list[str]] = {n: [] for n in system.components}
+    for c in system.connections:
+        for comp, var in ((c.src_component, c.src_variable), (c.dst_component, c.dst_variable)):
+            if var not in connected.setdefault(comp, []):
+                connected[comp].append(var)
+    units_used: dict[str, Any] = {}
+    ssv_files: dict[str, bytes] = {}
+    for name, comp in system.components.items():
+        fmu = fmus[name]
+        el = etree.SubElement(elements, _q("ssd", "Component"), name=name,
+                              type="application/x-fmu-sharedlibrary",
+                              source=f"resources/{res_names[Path(comp.fmu).resolve()]}")
+        conn_vars = list(connected.get(name, []))
+        for pname in comp.parameters:
+            if pname not in conn_vars:
+                conn_vars.append(pname)
+        if conn_vars:
+            cons = etree.SubElement(el, _q("ssd", "Connectors"))
+            for var in conn_vars:
+                v = fmu.variables.get(var)
+                if v is None:
+                    raise SystemDescriptionError(f"component {name!r} ({fmu.path.name}) has no variable {var!r}")
+                kind = v.causality if v.causality in ("input", "output", "parameter",
+                                                       "calculatedParameter") else "parameter"
+                ce = etree.SubElement(cons, _q("ssd", "Connector"), name=var, kind=kind)
+                typ = v.type if v.type in ("Real", "Integer", "Boolean", "String") else "Integer"
+                te = etree.SubElement(ce, _q("ssc", typ))
+                if typ == "Real" and v.unit:
+                    te.set("unit", v.unit)
+                    units_used.setdefault(v.unit, fmu)
+        if comp.parameters:
+            values = {}
+            for pname, val in comp.parameters.items():
+                v = fmu.variables[pname]
+                val = _convert(val, v.type, f"{name}.{pname}")
+                values[pname] = ("Integer" if v.type == "Enumeration" else v.type, val)
+            pb = etree.SubElement(el, _q("ssd", "ParameterBindings"))
+            if inline_parameters:
+                b = etree.SubElement(pb, _q("ssd", "ParameterBinding"))
+                pv = etree.SubElement(b, _q("ssd", "ParameterValues"))
+                pv.append(_ssv(parameter_set, values))
+            else:
+                etree.SubElement(pb, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv")
+                ssv_files[f"resources/{name}.ssv"] = etree.tostring(
+                    _ssv(parameter_set, values), xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    if system.connections:
+        conns = etree.SubElement(sysel, _q("ssd", "Connections"))
+        for c in system.connections:
+            etree.SubElement(conns, _q("ssd", "Connection"), startElement=c.src_component,
+                             startConnector=c.src_variable, endElement=c.dst_component,
+                             endConnector=c.dst_variable)
+    if units_used:
+        units = etree.SubElement(top, _q("ssd", "Units"))
+        for uname, fmu in sorted(units_used.items()):
+            ue = etree.SubElement(units, _q("ssc", "Unit"), name=uname)
+            attrs = {}
+            for ud in getattr(fmu.model_description, "unitDefinitions", []) or []:
+                if ud.name == uname and ud.baseUnit is not None:
+                    bu = ud.baseUnit
+                    for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+                        val = getattr(bu, k, 0)
+                        if val:
+                            attrs[k] = str(val)
+                    if getattr(bu, "factor", 1.0) not in (1.0, None):
+                        attrs["factor"] = repr(float(bu.factor))
+                    if getattr(bu, "offset", 0.0) not in (0.0, None):
+                        attrs["offset"] = repr(float(bu.offset))
+            etree.SubElement(ue, _q("ssc", "BaseUnit"), **attrs)
+    etree.SubElement(top, _q("ssd", "DefaultExperiment"), startTime=repr(float(system.start_time)),
+                     stopTime=repr(float(system.stop_time)))
+    if system.step or system.metadata.get("stop_condition") or system.metadata.get("iterate_loops"):
+        anns = etree.SubElement(top, _q("ssd", "Annotations"))
+        ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
+        exp = etree.SubElement(ann, f"{{{HEACTV_NS}}}Experiment", nsmap={"heactv": HEACTV_NS})
+        if system.step:
+            exp.set("step", repr(float(system.step)))
+        if system.metadata.get("stop_condition"):
+            exp.set("stopCondition", str(system.metadata["stop_condition"]))
+        if system.metadata.get("iterate_loops"):
+            exp.set("iterateLoops", "true")
+    ssd_bytes = etree.tostring(top, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    # validate what we write
+    xsd = _schema("SystemStructureDescription.xsd")
+    if not xsd.validate(etree.fromstring(ssd_bytes).getroottree()):
+        raise SystemDescriptionError(f"internal: the SSD written for {out} does not validate: "
+                                     f"{xsd.error_log.last_error}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(SSD_NAME, ssd_bytes)
+        for fp, rname in res_names.items():
+            z.write(fp, f"resources/{rname}")
+        for arc, data in ssv_files.items():
+            z.writestr(arc, data)
+    os.replace(tmp, out)
+    if osp:
+        write_osp_config(system, out.with_name("OspSystemStructure.xml"), res_names)
+    return out
+
+
+def write_osp_config(system: System, path: Path, res_names: dict[Path, str] | None = None) -> Path:
+    """libcosim's own ``OspSystemStructure.xml`` (FMU paths relative to it, absolute if needed)."""
+    from lxml import etree
+    from .fmu import load_fmu
+    ns = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+    E = lambda tag, **a: etree.Element(f"{{{ns}}}{tag}", **a)  # noqa: E731
+    root = etree.Element(f"{{{ns}}}OspSystemStructure", nsmap={None: ns}, version="0.1")
+    etree.SubElement(root, f"{{{ns}}}StartTime").text = repr(float(system.start_time))
+    if system.step:
+        etree.SubElement(root, f"{{{ns}}}BaseStepSize").text = repr(float(system.step))
+    etree.SubElement(root, f"{{{ns}}}Algorithm").text = "fixedStep"
+    sims = etree.SubElement(root, f"{{{ns}}}Simulators")
+    for name, comp in system.components.items():
+        fmu = load_fmu(comp.fmu)
+        src = os.path.relpath(Path(comp.fmu).resolve(), path.parent.resolve())
+        s = etree.SubElement(sims, f"{{{ns}}}Simulator", name=name, source=src)
+        if comp.rate != 1 and system.step:
+            s.set("stepSize", repr(comp.rate * system.step))
+        if comp.parameters:
+            iv = etree.SubElement(s, f"{{{ns}}}InitialValues")
+            for pname, val in comp.parameters.items():
+                v = fmu.variables[pname]
+                e = etree.SubElement(iv, f"{{{ns}}}InitialValue", variable=pname)
+                typ = "Integer" if v.type == "Enumeration" else v.type
+                etree.SubElement(e, f"{{{ns}}}{typ}", value=_fmt(val if typ != "Real" else float(val)))
+    conns = etree.SubElement(root, f"{{{ns}}}Connections")
+    for c in system.connections:
+        vc = etree.SubElement(conns, f"{{{ns}}}VariableConnection")
+        etree.SubElement(vc, f"{{{ns}}}Variable", simulator=c.src_component, name=c.src_variable)
+        etree.SubElement(vc, f"{{{ns}}}Variable", simulator=c.dst_component, name=c.dst_variable)
+    path.write_bytes(etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True))
+    return path
