@@ -513,7 +513,25 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="plot a result CSV")
     pl.add_argument("results")
     pl.add_argument("--out", help="output folder (default: beside the CSV)")
+
+    for module in _extension_modules():
+        COMMANDS.update(module.register(sub))
     return p
+
+
+#: sub-command modules of heactv.system; each has ``register(subparsers) -> {name: func}``
+EXTENSIONS = ("estimation", "validation", "sweep", "bench")
+
+
+def _extension_modules():
+    import importlib
+    for name in EXTENSIONS:
+        full = f"heactv.system.{name}"
+        try:
+            yield importlib.import_module(full)
+        except ModuleNotFoundError as exc:
+            if exc.name != full:
+                raise  # a real missing dependency inside the module
 
 
 COMMANDS = {"build-fmus": cmd_build_fmus, "inspect": cmd_inspect, "run": cmd_run,
