@@ -19,7 +19,6 @@ component give the same numbers.
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping, Sequence

@@ -21,7 +21,6 @@ never drives it, and holds a vehicle at rest while the drive is smaller than it)
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -21,13 +21,13 @@ import tempfile
 from pathlib import Path
 from typing import Iterable
 
+from .. import components as _components
 from ..components.errors import HeactvError
 
 __all__ = ["SHIMS", "build_fmu", "build_all", "default_build_dir", "carried_hash"]
 
 HERE = Path(__file__).resolve().parent
-COMPONENTS = HERE.parent / "components" if (HERE.parent / "components" / "_subsystem.py").exists() \
-    else Path(__import__("heactv.components", fromlist=["x"]).__file__).resolve().parent
+COMPONENTS = Path(_components.__file__).resolve().parent
 FMI_BASE_FILES = ("_slave.py", "_units.py")
 
 #: subsystem name -> shim file in fmus/
@@ -48,7 +48,7 @@ _IMPORT = re.compile(r"^(\s*(?:from|import)\s+)heactv\.", re.MULTILINE)
 
 def default_build_dir() -> Path:
     """``fmus/build/`` in a source checkout (git-ignored), else ``./fmus-build``."""
-    if (HERE / "build.py").exists() and (HERE.parent / "pyproject.toml").exists():
+    if (HERE.parent / "pyproject.toml").exists():
         return HERE / "build"
     return Path.cwd() / "fmus-build"
 
