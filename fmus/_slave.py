@@ -24,8 +24,11 @@ What the base class does:
 * saves and restores *all* state with deep copies; serializes with pickle.
 
 Status mapping (pythonfmu 0.7.0): a False return from ``do_step`` is fmi2Discard; a
-Python exception escaping a callback is fmi2Fatal for ``do_step`` and fmi2Error for
-the initialization calls.  See docs/fmus.md.
+Python exception escaping a callback is fmi2Fatal and leaves the host interpreter
+corrupted (pythonfmu's error path leaks the GIL state), so no callback here lets one
+escape: failures are logged at status Error/Fatal and ``do_step`` returns False.
+heactv's master reads the logged status (a Discard logged at Error/Fatal is treated
+as Error/Fatal).  See docs/fmus.md "Status mapping".
 """
 from __future__ import annotations
 
@@ -43,7 +46,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status
 
 from ..components._subsystem import Subsystem
-from ..components.errors import HeactvError
+from ..components.errors import HeactvError, ParameterError
 from ._units import base_units
 
 __all__ = ["SubsystemSlave"]
@@ -87,6 +90,7 @@ class SubsystemSlave(Fmi2Slave):
         self._t = 0.0
         self._start_time = 0.0
         self._initialized = False
+        self._failed: str | None = None  # why the instance cannot step (logged once)
         self._units: dict[str, str] = {}
 
         for name, info in self._info.items():
@@ -130,7 +134,12 @@ class SubsystemSlave(Fmi2Slave):
 
     def _output(self, i: int) -> float:
         if self._y_dirty:
-            self._y = self._model.outputs_of(self._t, self._x, self._u)
+            try:
+                self._y = self._model.outputs_of(self._t, self._x, self._u)
+            except Exception as exc:  # never escape (see exit_initialization_mode): NaN + log
+                self.log(f"{self.instance_name}: outputs cannot be evaluated at t={self._t!r} s: "
+                         f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+                return math.nan
             self._y_dirty = False
         return float(self._y[i])
 
@@ -140,17 +149,37 @@ class SubsystemSlave(Fmi2Slave):
         self._t = float(start_time)
 
     def exit_initialization_mode(self):
+        # Never raise: pythonfmu 0.7.0's error path (handle_py_exception) throws a C++
+        # exception without PyGILState_Release, which corrupts the host interpreter (a
+        # later gc or exit segfaults).  A failure is logged at status Error (invalid
+        # parameter) or Fatal (bug); the host reads the status from the logger callback
+        # (heactv's Instance does) and every later do_step is refused.
         try:
             params = self._pclass.from_flat(self._pvalues)
             self._model = self.model_class(params)
             self._x = self._model.initial_state()
-        except HeactvError as exc:
-            self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
-            raise
+        except ParameterError as exc:
+            name = exc.parameter
+            owner = self._pclass.__name__
+            if not name.startswith(owner + "."):
+                name = f"{owner}.{name}"
+            self._failed = (f"{self.instance_name}: parameter {name} = {exc.value!r} is invalid; "
+                            f"valid range: {exc.valid}")
+            self.log(self._failed, Fmi2Status.error)
+            return
+        except Exception:
+            self._failed = (f"{self.instance_name}: internal error in exit_initialization_mode:\n"
+                            + traceback.format_exc())
+            self.log(self._failed, Fmi2Status.fatal)
+            return
         self._y_dirty = True
         self._initialized = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._failed is not None:  # initialization failed, or a bug broke the instance
+            self.log(f"{self.instance_name}: step at t={current_time!r} s refused: the instance "
+                     f"failed earlier ({self._failed.splitlines()[0]})", Fmi2Status.error)
+            return False
         try:
             x = self._model.advance(current_time, step_size, self._x, self._u)
             t = current_time + step_size
@@ -162,10 +191,11 @@ class SubsystemSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: step from t={current_time!r} s with h={step_size!r} s "
                      f"rejected: {exc}", Fmi2Status.discard)
             return False
-        except Exception:  # a bug: report it whole, the FMU becomes fatal
-            self.log(f"{self.instance_name}: internal error in do_step at t={current_time!r} s:\n"
-                     + traceback.format_exc(), Fmi2Status.fatal)
-            raise
+        except Exception:  # a bug: report it whole at status Fatal; never let it escape
+            self._failed = (f"{self.instance_name}: internal error in do_step at t={current_time!r} s:\n"
+                            + traceback.format_exc())
+            self.log(self._failed, Fmi2Status.fatal)
+            return False
         self._x, self._y, self._t, self._y_dirty = x, y, t, False
         return True
 

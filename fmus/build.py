@@ -88,7 +88,7 @@ def build_fmu(shim: str | Path, out_dir: str | Path | None = None, *,
     -------
     Path of the ``.fmu`` file.
     """
-    from pythonfmu.builder import FmuBuilder
+    FmuBuilder = _installed_pythonfmu_builder()
 
     if isinstance(shim, str) and shim in SHIMS:
         name, shim_path = shim, HERE / SHIMS[shim]
@@ -130,6 +130,27 @@ def build_fmu(shim: str | Path, out_dir: str | Path | None = None, *,
                 if m == module or m.startswith(package):
                     del sys.modules[m]
     return dest
+
+
+def _installed_pythonfmu_builder():
+    """pythonfmu's FmuBuilder, taking the binaries from the *installed* pythonfmu.
+
+    Every pythonfmu FMU carries a copy of the pythonfmu package (without the binaries)
+    in its resources, and the FMU's resources folder comes first on sys.path while the
+    FMU is instantiated.  A process that instantiated an FMU before importing pythonfmu
+    itself therefore holds that copy in sys.modules, and a build would then write an FMU
+    without binaries.  The builder reads its binaries from its module-level ``HERE``:
+    point it at the installed distribution.
+    """
+    import importlib.metadata
+
+    from pythonfmu import builder
+
+    installed = Path(str(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu")))
+    if not (installed / "resources" / "binaries").is_dir():
+        raise HeactvError(f"pythonfmu at {installed} has no resources/binaries: reinstall pythonfmu")
+    builder.HERE = installed
+    return builder.FmuBuilder
 
 
 def build_all(out_dir: str | Path | None = None, names: Iterable[str] | None = None) -> dict[str, Path]:

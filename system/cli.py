@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..components.errors import HeactvError
-from .errors import FMUFileError, SimulationError, SystemDescriptionError, UsageError
+from .errors import FMUFileError, ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 
 __all__ = ["main"]
 
@@ -250,6 +250,7 @@ def _execute(m) -> tuple[Any, str | None]:
     old = {}
 
     def handler(signum, frame):
+        m.interrupted_by = signum
         m.interrupt()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -261,6 +262,8 @@ def _execute(m) -> tuple[Any, str | None]:
     try:
         try:
             res = m.run()
+        except ParameterValueError:
+            raise  # bad input (exit 2), not a failed run
         except SimulationError as exc:
             res, err = exc.result if hasattr(exc, "result") else m.result, str(exc)
         except KeyboardInterrupt:
@@ -311,7 +314,7 @@ def cmd_run(args) -> int:
         return EXIT_FAILED
     if res.status == "interrupted":
         print(f"heactv: interrupted at t={res.end_time:g} s; results kept in {out}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return 128 + getattr(m, "interrupted_by", signal.SIGINT)  # 130 SIGINT, 143 SIGTERM
     return EXIT_OK
 
 
@@ -565,6 +568,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_USAGE
     try:
         return COMMANDS[args.command](args)
+    except ParameterValueError as exc:  # an FMU refused a parameter value: bad input
+        if debug:
+            raise
+        print(f"heactv: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_USAGE
     except SimulationError as exc:
         if debug:
             raise

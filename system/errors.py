@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from ..components.errors import HeactvError
 
-__all__ = ["SystemDescriptionError", "FMUFileError", "SimulationError", "UsageError"]
+__all__ = ["SystemDescriptionError", "FMUFileError", "SimulationError", "UsageError",
+           "ParameterValueError"]
 
 
 class SystemDescriptionError(HeactvError):
@@ -42,3 +43,16 @@ class SimulationError(HeactvError):
 
 class UsageError(HeactvError, ValueError):
     """Bad arguments to the master or the CLI (step <= 0, stop <= start, unknown name...)."""
+
+
+class ParameterValueError(SimulationError, ValueError):
+    """A parameter value an FMU refused at initialization (its parameter class's
+    validation names the parameter, the value and the valid range).
+
+    A :class:`SimulationError` for API callers (the run did not start), but bad input
+    to the CLI: exit status 2, like every other usage error."""
+
+    def __init__(self, message: str, *, component: str | None = None, parameter: str | None = None,
+                 value: str | None = None, valid: str | None = None, time: float | None = None):
+        super().__init__(message, component=component, time=time, detail="invalid parameter")
+        self.parameter, self.value, self.valid = parameter, value, valid

@@ -107,6 +107,26 @@ def _unit_of(v: Any) -> str | None:
     return unit or None
 
 
+def _check_fmi_version(p: Path, md_path: str) -> None:
+    """Well-formed XML with an fmiModelDescription root of fmiVersion 2.0 (checked before
+    fmpy parses it, so FMI 1.0/3.0 get a plain message)."""
+    import xml.etree.ElementTree as ET
+    try:
+        root = ET.parse(md_path).getroot()
+    except ET.ParseError as exc:
+        raise FMUFileError(f"{p}: modelDescription.xml is not well-formed XML: {exc}") from None
+    if root.tag != "fmiModelDescription":
+        raise FMUFileError(f"{p}: modelDescription.xml: root element <{root.tag}> is not "
+                           f"<fmiModelDescription>")
+    version = root.get("fmiVersion")
+    if version != "2.0":
+        raise FMUFileError(f"{p}: FMI version {version!r} is not supported; heactv takes "
+                           f"FMI 2.0 co-simulation FMUs")
+    if root.find("CoSimulation") is None:
+        kind = "model exchange only" if root.find("ModelExchange") is not None else "no <CoSimulation>"
+        raise FMUFileError(f"{p}: the FMU supports {kind}; heactv takes FMI 2.0 co-simulation FMUs")
+
+
 def load_fmu(path: str | os.PathLike) -> FMUFile:
     """Extract (once per process and file version) and parse an FMU.
 
@@ -143,14 +163,16 @@ def load_fmu(path: str | os.PathLike) -> FMUFile:
                 z.extractall(tmp)
         except zipfile.BadZipFile as exc:
             raise FMUFileError(f"{p}: not an FMU ({exc})") from None
+        _check_fmi_version(p, os.path.join(tmp, "modelDescription.xml"))
         try:
             md = read_model_description(os.path.join(tmp, "modelDescription.xml"))
         except Exception as exc:
-            raise FMUFileError(f"{p}: invalid modelDescription.xml: {exc}") from None
+            raise FMUFileError(f"{p}: invalid modelDescription.xml: {' '.join(str(exc).split())}") from None
         if md.fmiVersion != "2.0":
             raise FMUFileError(f"{p}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
         if md.coSimulation is None:
-            raise FMUFileError(f"{p}: the FMU does not support co-simulation")
+            raise FMUFileError(f"{p}: the FMU supports model exchange only; heactv takes "
+                               f"FMI 2.0 co-simulation FMUs")
         lib = Path(tmp, "binaries", fmpy_platform,
                    md.coSimulation.modelIdentifier + (".dll" if os.name == "nt" else ".so"))
         if not lib.is_file():
@@ -174,6 +196,30 @@ def load_fmu(path: str | os.PathLike) -> FMUFile:
                       dependencies=deps, capabilities=caps)
         _CACHE[key] = fmu
         return fmu
+
+
+def _diagnose_python_fmu(unzip_dir: Path) -> str | None:
+    """Why a pythonfmu FMU's script cannot be imported (e.g. a missing dependency), found
+    by importing it in a child process (never in this one: pythonfmu's failure path leaves
+    the host interpreter in a bad state)."""
+    import subprocess
+    import sys
+    res = Path(unzip_dir, "resources")
+    mod_file = res / "slavemodule.txt"
+    if not mod_file.is_file():
+        return None
+    module = mod_file.read_text().strip()
+    code = "import sys, importlib; sys.path.insert(0, sys.argv[1]); importlib.import_module(sys.argv[2])"
+    try:
+        proc = subprocess.run([sys.executable, "-c", code, str(res), module], capture_output=True,
+                              text=True, timeout=120,
+                              env=dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p)))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if proc.returncode == 0:
+        return None
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    return f"the FMU's Python script {module!r} cannot be imported: {lines[-1].strip()}" if lines else None
 
 
 class RealPort:
@@ -201,6 +247,8 @@ class Instance:
         self.log: deque[str] = deque(maxlen=log_size)
         self._freed = False
         self.component = None
+        #: worst status the FMU logged since the last reset (see :meth:`do_step`)
+        self.worst_logged = 0
         md = fmu.model_description
         try:
             self.slave = FMU2Slave(guid=md.guid, unzipDirectory=str(fmu.unzip_dir),
@@ -208,11 +256,19 @@ class Instance:
         except Exception as exc:
             raise FMUFileError(f"{fmu.path}: cannot load the FMU's binary: {exc}") from None
 
+        import weakref
+        ref = weakref.ref(self)  # the callback outlives the instance: do not keep it alive
+
         def logger(env, instance_name, status, category, message):
             try:
+                me = ref()
+                if me is None:
+                    return
                 label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
                 text = (message or b"").decode("utf-8", "replace")
-                self.log.append(f"[{label}] {text}")
+                me.log.append(f"[{label}] {text}")
+                if status > me.worst_logged:
+                    me.worst_logged = status
             except Exception:  # never let an exception cross the C boundary
                 pass
 
@@ -225,8 +281,9 @@ class Instance:
         try:
             self.slave.instantiate(callbacks=cb, loggingOn=debug_logging)
         except Exception as exc:
-            raise FMUFileError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}; "
-                               + " | ".join(self.log)) from None
+            why = _diagnose_python_fmu(fmu.unzip_dir)
+            raise FMUFileError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}"
+                               + (f"; {why}" if why else "") + "".join(f"; {m}" for m in self.log)) from None
         self.component = self.slave.component
         if debug_logging:
             try:  # forward warnings and failures (pythonfmu queues them per category)
@@ -276,7 +333,12 @@ class Instance:
         self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
 
     def exit_initialization_mode(self):
+        # an FMU that logs at status Error/Fatal during the call has failed even if it
+        # returns OK (heactv FMUs must: pythonfmu cannot return fmi2Error safely)
+        self.worst_logged = 0
         self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+        if self.worst_logged >= 3:
+            self._check("fmi2ExitInitializationMode", self.worst_logged)
 
     def terminate(self):
         self._call("fmi2Terminate", self.slave.terminate)
@@ -303,8 +365,16 @@ class Instance:
             self._check(f"fmi2SetReal({', '.join(port.names)})", st, time)
 
     def do_step(self, t: float, h: float) -> int:
-        """Raw fmi2DoStep status (0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal)."""
-        return self._doStep(self.component, t, h, 1)
+        """fmi2DoStep status (0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal).
+
+        A Discard whose call logged a message at status Error or Fatal is returned as
+        that status: pythonfmu FMUs (ours) can only return OK/Discard safely and say
+        "error"/"fatal" through the logger (docs/fmus.md, "Status mapping")."""
+        self.worst_logged = 0
+        st = self._doStep(self.component, t, h, 1)
+        if st == 2 and self.worst_logged > 2:
+            return self.worst_logged
+        return st
 
     def get(self, name: str) -> Any:
         v = self.var(name)

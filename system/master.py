@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from .description import Component, Connection, System, split_name
-from .errors import FMUFileError, SimulationError, SystemDescriptionError, UsageError
+from .errors import FMUFileError, ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 from .fmu import STATUS_NAMES, FMUFile, Instance, RealPort, load_fmu
 from .results import CsvObserver, MemoryObserver, RunResult
 
@@ -560,6 +560,12 @@ class Master:
             self._read_outputs([c for c in self.names if c in due], t)
             self._set_inputs([c for c in self.names if c in due], t)
             return
+        plan = self._plans.get(frozenset(due), False) if hasattr(self, "_plans") else None
+        if plan is False:
+            plan = self._plans[frozenset(due)] = self._exchange_plan(due)
+        if plan is not None:
+            self._run_plan(plan, t)
+            return
         for scc in self.port_order:
             for key in scc:
                 c = key[0]
@@ -580,6 +586,87 @@ class Master:
                                               f"t={t!r} s", component=c, time=t, detail=key[1],
                                               log=list(inst.log))
                     pub[key] = val
+
+    def _exchange_plan(self, due: set[str]) -> list | None:
+        """The exchange as few batched FMI calls: a topological order of the port graph
+        (restricted to the components in ``due``) that groups the inputs/outputs of one
+        component into one ``fmi2SetReal``/``fmi2GetReal`` whenever the dependencies allow.
+        Ops ``(is_input, component, RealPort, sources or keys, keys)``.  None (per-variable
+        path) with algebraic loops or non-Real variables."""
+        if self.loops:
+            return None
+        nodes: list[tuple[str, str]] = []
+        for c in self.names:
+            if c not in due:
+                continue
+            for v in self.fmus[c].variables.values():
+                if v.causality == "output" or (v.causality == "input" and (c, v.name) in self.src_of):
+                    if v.type != "Real":
+                        return None
+                    nodes.append((c, v.name))
+        node_set = set(nodes)
+        succ = {n: [] for n in nodes}
+        indeg = {n: 0 for n in nodes}
+        for c in set(due):
+            fmu = self.fmus[c]
+            for out in fmu.outputs:
+                for u in fmu.feedthrough_inputs(out.name):
+                    if (c, u) in node_set:
+                        succ[(c, u)].append((c, out.name))
+                        indeg[(c, out.name)] += 1
+        for dst, src in self.src_of.items():
+            if dst in node_set and src in node_set:
+                succ[src].append(dst)
+                indeg[dst] += 1
+        is_in = {n: self.fmus[n[0]].variables[n[1]].causality == "input" for n in nodes}
+        pos = {n: i for i, n in enumerate(nodes)}
+        ready = [n for n in nodes if indeg[n] == 0]
+        groups: list[tuple[bool, str, list[tuple[str, str]]]] = []
+        while ready:
+            # the (component, direction) with the most ready ports goes next, all of them at once
+            count: dict[tuple[bool, str], int] = {}
+            for n in ready:
+                count[(is_in[n], n[0])] = count.get((is_in[n], n[0]), 0) + 1
+            best = max(count, key=lambda g: (count[g], g[0], -min(pos[n] for n in ready
+                                                                   if (is_in[n], n[0]) == g)))
+            batch = sorted((n for n in ready if (is_in[n], n[0]) == best), key=pos.__getitem__)
+            ready = [n for n in ready if (is_in[n], n[0]) != best]
+            groups.append((best[0], best[1], batch))
+            for n in batch:
+                for w in succ[n]:
+                    indeg[w] -= 1
+                    if indeg[w] == 0:
+                        ready.append(w)
+        if sum(len(g[2]) for g in groups) != len(nodes):  # pragma: no cover - a cycle
+            return None
+        plan = []
+        for inp, c, keys in groups:
+            inst = self.instances[c]
+            port = inst.port([v for _, v in keys])
+            plan.append((inp, c, port, [self.src_of[k] for k in keys] if inp else keys, keys))
+        return plan
+
+    def _run_plan(self, plan: list, t: float) -> None:
+        pub, now, check = self.published, self.inputs_now, self.check_finite
+        isfinite = math.isfinite
+        insts = self.instances
+        for inp, c, port, refs, keys in plan:
+            vals = port.values
+            if inp:
+                for i, src in enumerate(refs):
+                    v = pub[src]
+                    vals[i] = v
+                    now[keys[i]] = v
+                insts[c].set_port(port, t)
+            else:
+                insts[c].get_port(port, t)
+                for i, key in enumerate(keys):
+                    v = vals[i]
+                    if check and not isfinite(v):
+                        raise SimulationError(f"FMU {c!r}: output {key[1]} = {v!r} is not finite at "
+                                              f"t={t!r} s", component=c, time=t, detail=key[1],
+                                              log=list(insts[c].log))
+                    pub[key] = v
 
     def _do_step(self, name: str, t: float, h: float) -> None:
         inst = self.instances[name]
@@ -666,6 +753,7 @@ class Master:
                 observers.append(CsvObserver(self.out, self.record_names, self.flush_every))
                 res.csv_path = self.out
             self._instantiate()
+            self._plans: dict[frozenset, Any] = {}   # batched exchange plans (_exchange_plan)
             self.input_keys = {k for k in self.acc if self.fmus[k[0]].variables[k[1]].causality == "input"}
             self.published: dict[tuple[str, str], Any] = {}
             self.inputs_now: dict[tuple[str, str], Any] = {}
@@ -685,6 +773,14 @@ class Master:
                 try:
                     self.instances[n].exit_initialization_mode()
                 except SimulationError as exc:
+                    bad = _invalid_parameter(self.instances[n].log)
+                    if bad is not None:  # the components' validation refused a value: bad input
+                        pname, pval, valid = bad
+                        src = f"{self.system.source}: " if self.system.source else ""
+                        raise ParameterValueError(
+                            f"{src}component {n!r} ({self.fmus[n].path.name}): parameter {pname} = {pval} "
+                            f"is invalid; valid range: {valid}", component=n, parameter=pname,
+                            value=pval, valid=valid, time=self.start) from None
                     raise SimulationError(f"FMU {n!r}: fmi2ExitInitializationMode failed (invalid "
                                           f"parameters?)", component=n, time=self.start,
                                           detail=exc.detail, log=list(self.instances[n].log)) from None
@@ -693,58 +789,7 @@ class Master:
             self._exchange_all(self.start)
             self._stepping = True
 
-            order = gauss_seidel_order(self.system) if self.algorithm == "gauss-seidel" else self.names
-            h, start = self.h, self.start
-            cond = self.stop_condition
-            if isinstance(cond, StopCondition):
-                ckey = tuple(split_name(cond.variable))
-            res.status = "running"
-            k = 0
-            while True:
-                t = start + k * h
-                self._record(observers, t, rec_keys)
-                res.steps = k
-                res.end_time = t
-                if self.progress is not None:
-                    self.progress(t, start, self.stop)
-                if k >= self.n_steps:
-                    res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
-                    break
-                if cond is not None:
-                    hit = cond(self._value(ckey)) if isinstance(cond, StopCondition) else \
-                        cond(t, self._values_dict(rec_keys))
-                    if hit:
-                        res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
-                        break
-                if self._interrupt:
-                    res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
-                    break
-                if self.algorithm == "jacobi":
-                    due = [n for n in self.names if k % self.rates[n] == 0]
-                    loop_due = [n for n in due if n in self.loop_components]
-                    for n in due:
-                        if n not in self.loop_components:
-                            self._do_step(n, t, self.rates[n] * h)
-                    if loop_due:
-                        self._step_loops(loop_due, t, h)
-                    t1 = start + (k + 1) * h
-                    self._exchange([n for n in self.names if (k + 1) % self.rates[n] == 0], t1)
-                else:
-                    t1 = start + (k + 1) * h
-                    stepped_loop = False
-                    for n in order:
-                        if n in self.loop_components:
-                            if not stepped_loop:
-                                self._set_inputs(self.loop_components, t)
-                                self._step_loops(self.loop_components, t, h)
-                                stepped_loop = True
-                                self._read_outputs(self.loop_components, t1)
-                            continue
-                        self._set_inputs([n], t)
-                        self._do_step(n, t, h)
-                        self._read_outputs([n], t1)
-                    self._exchange(self.names, t1)
-                k += 1
+            self._run_loop(observers, rec_keys)
         except SimulationError as exc:
             res.status, res.reason = "failed", str(exc)
             exc.result = res
@@ -761,6 +806,64 @@ class Master:
             self._free()
             res.wall_time_s = _time.perf_counter() - wall0
         return res
+
+    def _run_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
+        """The fixed-step loop: record, check stop time/condition/interrupt, step, exchange.
+        A subclass with another time-stepping scheme (heactv.system.adaptive) overrides
+        this and reuses the rest of :meth:`run` (setup, initialization, failure handling)."""
+        res = self.result
+        order = gauss_seidel_order(self.system) if self.algorithm == "gauss-seidel" else self.names
+        h, start = self.h, self.start
+        cond = self.stop_condition
+        if isinstance(cond, StopCondition):
+            ckey = tuple(split_name(cond.variable))
+        res.status = "running"
+        k = 0
+        while True:
+            t = start + k * h
+            self._record(observers, t, rec_keys)
+            res.steps = k
+            res.end_time = t
+            if self.progress is not None:
+                self.progress(t, start, self.stop)
+            if k >= self.n_steps:
+                res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
+                break
+            if cond is not None:
+                hit = cond(self._value(ckey)) if isinstance(cond, StopCondition) else \
+                    cond(t, self._values_dict(rec_keys))
+                if hit:
+                    res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
+                    break
+            if self._interrupt:
+                res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+                break
+            if self.algorithm == "jacobi":
+                due = [n for n in self.names if k % self.rates[n] == 0]
+                loop_due = [n for n in due if n in self.loop_components]
+                for n in due:
+                    if n not in self.loop_components:
+                        self._do_step(n, t, self.rates[n] * h)
+                if loop_due:
+                    self._step_loops(loop_due, t, h)
+                t1 = start + (k + 1) * h
+                self._exchange([n for n in self.names if (k + 1) % self.rates[n] == 0], t1)
+            else:
+                t1 = start + (k + 1) * h
+                stepped_loop = False
+                for n in order:
+                    if n in self.loop_components:
+                        if not stepped_loop:
+                            self._set_inputs(self.loop_components, t)
+                            self._step_loops(self.loop_components, t, h)
+                            stepped_loop = True
+                            self._read_outputs(self.loop_components, t1)
+                        continue
+                    self._set_inputs([n], t)
+                    self._do_step(n, t, h)
+                    self._read_outputs([n], t1)
+                self._exchange(self.names, t1)
+            k += 1
 
     def _exchange_all(self, t: float) -> None:
         if self.loops:
@@ -816,6 +919,19 @@ class Master:
                 pass
             inst.free()
         self.instances = {}
+
+
+_INVALID_PARAMETER = re.compile(r"parameter (\S+) = (.+?) is invalid; valid range: (.+)$")
+
+
+def _invalid_parameter(log: Iterable[str]) -> tuple[str, str, str] | None:
+    """(name, value, valid range) of a ParameterError an FMU logged at status Error."""
+    for line in log:
+        if line.startswith("[Error]") or line.startswith("[Fatal]"):
+            m = _INVALID_PARAMETER.search(line.strip().splitlines()[0])
+            if m:
+                return m.group(1), m.group(2), m.group(3)
+    return None
 
 
 def simulate(system: System, **kwargs: Any) -> RunResult:

@@ -222,6 +222,7 @@ def read_ssp(path: str | os.PathLike, *, check_fmus: bool = True) -> System:
                         system.metadata["stop_condition"] = e.get("stopCondition")
                     if e.get("iterateLoops"):
                         system.metadata["iterate_loops"] = e.get("iterateLoops") == "true"
+    _check_experiment(system, where)
     elements = sysel.find(_q("ssd", "Elements"))
     comp_lines: dict[str, int] = {}
     if elements is not None:
@@ -243,6 +244,12 @@ def read_ssp(path: str | os.PathLike, *, check_fmus: bool = True) -> System:
                                              f"is not supported (FMUs only)")
             fmu = _inside(ssd.parent, el.get("source"), root, where, el.sourceline, f"component {name!r}: FMU")
             comp = Component(name, fmu)
+            cons = el.find(_q("ssd", "Connectors"))
+            for ce in (cons.findall(_q("ssd", "Connector")) if cons is not None else []):
+                ctype = next((ch.tag.split("}")[-1] for ch in ce if isinstance(ch.tag, str)
+                              and ch.tag.split("}")[-1] in _SSV_TYPES), None)
+                comp.__dict__.setdefault("_connectors", {})[ce.get("name")] = (
+                    ce.get("kind"), ctype, ce.sourceline)
             for prefix, values, line in _bindings(el, ssd.parent, root, where):
                 for pname, (ptype, val) in values.items():
                     if prefix and pname.startswith(prefix):
@@ -282,6 +289,32 @@ def read_ssp(path: str | os.PathLike, *, check_fmus: bool = True) -> System:
     return system
 
 
+def _check_experiment(system: System, where: str) -> None:
+    """DefaultExperiment and the heactv annotation: stop > start, step > 0 dividing the
+    run, a stop condition of the form ``component.variable OP value``."""
+    import math
+    from .errors import UsageError
+    from .master import StopCondition
+    start, stop, step = system.start_time, system.stop_time, system.step
+    if not (math.isfinite(start) and math.isfinite(stop) and stop > start):
+        raise SystemDescriptionError(f"{where}: DefaultExperiment: stop time {stop!r} must be greater "
+                                     f"than start time {start!r}")
+    if step is not None:
+        if not (math.isfinite(step) and step > 0):
+            raise SystemDescriptionError(f"{where}: experiment annotation: step size must be > 0, "
+                                         f"got {step!r}")
+        n = (stop - start) / step
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise SystemDescriptionError(f"{where}: experiment annotation: stop - start = "
+                                         f"{stop - start!r} s is not a whole multiple of the step {step!r} s")
+    cond = system.metadata.get("stop_condition")
+    if cond is not None:
+        try:
+            StopCondition.parse(cond)
+        except UsageError as exc:
+            raise SystemDescriptionError(f"{where}: experiment annotation: {exc}") from None
+
+
 def _check_against_fmus(system: System, where: str) -> None:
     from .fmu import load_fmu
     fmus = {}
@@ -296,6 +329,20 @@ def _check_against_fmus(system: System, where: str) -> None:
             if var not in fmus[comp].variables:
                 raise SystemDescriptionError(f"{where}:{lines.get(c)}: connection {c}: component {comp!r} "
                                              f"({fmus[comp].path.name}) has no variable {var!r}")
+    for name, comp in system.components.items():
+        for cname, (kind, ctype, line) in comp.__dict__.get("_connectors", {}).items():
+            v = fmus[name].variables.get(cname)
+            if v is None:
+                raise SystemDescriptionError(f"{where}:{line}: component {name!r}: connector {cname!r}: "
+                                             f"the FMU ({fmus[name].path.name}) has no such variable")
+            if ctype is not None and ctype != v.type and not (ctype == "Integer" and v.type == "Enumeration"):
+                raise SystemDescriptionError(f"{where}:{line}: component {name!r}: connector {cname!r} "
+                                             f"is declared {ctype}, the FMU's variable is {v.type} "
+                                             f"(type mismatch)")
+            if kind in ("input", "output") and v.causality in ("input", "output") and kind != v.causality:
+                raise SystemDescriptionError(f"{where}:{line}: component {name!r}: connector {cname!r} "
+                                             f"has kind {kind!r}, the FMU's variable has causality "
+                                             f"{v.causality!r}")
     for name, comp in system.components.items():
         types = comp.__dict__.get("_ssv_types", {})
         for pname, value in comp.parameters.items():

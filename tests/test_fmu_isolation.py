@@ -133,13 +133,18 @@ def test_instantiation_keeps_sys_path_bounded(fmus):
 
 def test_invalid_parameter_is_reported_and_host_survives(fmus):
     messages = []
-    with pytest.raises(FMICallException) as info:
-        open_slave(fmus["terrain"], "bad", parameters={"soil.phi": 95.0}, log=messages)
-    assert info.value.status == 4, "pythonfmu reports an exception in exitInitializationMode as fatal"
+    bad, _, _ = open_slave(fmus["terrain"], "bad", parameters={"soil.phi": 95.0}, log=messages)
     text = " ".join(messages)
     assert "phi" in text and "95" in text and "[0, 90)" in text, text
+    with pytest.raises(FMICallException) as info:
+        bad.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
+    assert info.value.status == 2, "steps of an instance with an invalid parameter are discarded"
+    free(bad)
+    import gc
+    gc.collect()  # pythonfmu's exception path used to corrupt the interpreter here
     # the host is still alive and can run another instance
     ok, vr, md = open_slave(fmus["terrain"], "good")
+    ok.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
     free(ok)
 
 
