@@ -14,9 +14,8 @@ from heactv.components import _gains
 from heactv.components._subsystem import simulate
 from heactv.components.controller import (F_PEAK, X_PEAK, Controller, ControllerParams, slip_reference,
                                           wong_bracket)
-from heactv.fmus.build import build_fmu
 
-from _fmi import free, open_slave
+from _fmi import build_module_fmu, free, open_slave, output_dependencies, replay_from_saved_state
 
 FMU_NAME = "controller"
 ROOT = Path(__file__).resolve().parents[1]
@@ -245,29 +244,12 @@ def test_feedthrough_declared_exactly():
 
 
 # -- FMU -----------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def fmu_path(tmp_path_factory):
-    return build_fmu(FMU_NAME, tmp_path_factory.mktemp(FMU_NAME))
-
-
-def _drive(slave, vrs, model, times, inputs, k0=0, out=None):
-    in_vr = [vrs[s.name] for s in model.inputs]
-    out_vr = [vrs[s.name] for s in model.outputs]
-    out = np.empty((len(times), len(out_vr))) if out is None else out
-    for k in range(k0, len(times)):
-        slave.setReal(in_vr, [float(v) for v in inputs[k]])
-        out[k] = slave.getReal(out_vr)
-        if k + 1 < len(times):
-            slave.doStep(currentCommunicationPoint=float(times[k]),
-                         communicationStepSize=float(times[k + 1] - times[k]))
-    return out
+fmu_path = build_module_fmu(FMU_NAME)
 
 
 def test_fmu_validates_and_declares_dependencies(fmu_path):
     assert validate_fmu(str(fmu_path)) == []
-    from fmpy import read_model_description
-    md = read_model_description(str(fmu_path))
-    deps = {o.variable.name: sorted(d.name for d in o.dependencies) for o in md.outputs}
+    deps = output_dependencies(fmu_path)
     assert deps["track_voltage_cmd"] == sorted(["v", "slip"])
     assert deps["fan_speed_cmd"] == ["z"]
     assert deps["prop_voltage_cmd"] == sorted(["v", "p_cushion"])
@@ -281,18 +263,9 @@ def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path):
     ref = simulate(Controller(), times, u)
     slave, vrs, _ = open_slave(fmu_path, "ctl")
     try:
-        k_save = 250
-        out = np.empty((len(times), len(Controller.outputs)))
-        _drive(slave, vrs, Controller, times[:k_save + 1], u, out=out)
-        state = slave.getFMUstate()
-        blob = slave.serializeFMUstate(state)
-        first = _drive(slave, vrs, Controller, times, u, k0=k_save, out=out.copy())
-        np.testing.assert_allclose(first, ref, rtol=0, atol=1e-12)
-        slave.setFMUstate(state)
-        again = _drive(slave, vrs, Controller, times, u, k0=k_save, out=out.copy())
-        assert np.array_equal(again, first)
-        slave.setFMUstate(slave.deSerializeFMUstate(blob))
-        assert np.array_equal(_drive(slave, vrs, Controller, times, u, k0=k_save, out=out.copy()), first)
-        slave.freeFMUstate(state)
+        first, again, third = replay_from_saved_state(slave, vrs, Controller, times, u, k_save=250)
     finally:
         free(slave)
+    np.testing.assert_allclose(first, ref, rtol=0, atol=1e-12)
+    assert np.array_equal(again, first)
+    assert np.array_equal(third, first)

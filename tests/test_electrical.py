@@ -16,9 +16,9 @@ from scipy.integrate import simpson
 from heactv.components._subsystem import simulate
 from heactv.components.electrical import Electrical, ElectricalParams, battery_current, ocv
 from heactv.components.errors import ModelError, ParameterError
-from heactv.fmus.build import build_fmu
 
-from _fmi import free, open_slave, run_series
+from _fmi import (build_module_fmu, compare_reference_csv, fmu_series, free, open_slave,
+                  reference_columns, rollback_step, write_reference_csv)
 
 REFERENCE = Path(__file__).parent / "reference" / "electrical.csv"
 REF_PARAMS = {"soc0": 0.30001}
@@ -39,10 +39,7 @@ def reference_case():
 def write_reference(path: Path = REFERENCE) -> None:
     """Write the reference CSV: time, inputs, outputs (17 significant digits)."""
     model, times, inputs = reference_case()
-    out = simulate(model, times, inputs)
-    names = ["time"] + [s.name for s in model.inputs] + [s.name for s in model.outputs]
-    np.savetxt(path, np.column_stack([times, inputs, out]), delimiter=",", header=",".join(names),
-               comments="", fmt="%.17g")
+    write_reference_csv(path, model, times, inputs)
 
 
 def _series(model, u_of_t, t_end, h):
@@ -222,16 +219,13 @@ def test_names_and_feedthrough():
 def test_reference_component():
     model, times, inputs = reference_case()
     out = simulate(model, times, inputs)
-    ref = np.genfromtxt(REFERENCE, delimiter=",", names=True)
+    ref = reference_columns(REFERENCE)
     assert ref["engine_on"][0] == 0.0 and ref["engine_on"][-1] == 1.0
-    for j, s in enumerate(model.outputs):
-        np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+    compare_reference_csv(out, REFERENCE, model.outputs, rtol=0, atol=1e-9, ref=ref)
 
 
 # -- FMU -------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    return build_fmu("electrical", tmp_path_factory.mktemp("electrical_fmu"))
+fmu = build_module_fmu("electrical")
 
 
 def test_fmu_validates(fmu):
@@ -240,16 +234,9 @@ def test_fmu_validates(fmu):
 
 def test_fmu_equals_component_and_reference(fmu):
     model, times, inputs = reference_case()
-    slave, vrs, _ = open_slave(fmu, parameters=REF_PARAMS)
-    try:
-        out = run_series(slave, vrs, [s.name for s in model.inputs], [s.name for s in model.outputs],
-                         times, inputs)
-    finally:
-        free(slave)
+    out = fmu_series(fmu, model, times, inputs, parameters=REF_PARAMS)
     np.testing.assert_allclose(out, simulate(model, times, inputs), rtol=1e-12, atol=1e-12)
-    ref = np.genfromtxt(REFERENCE, delimiter=",", names=True)
-    for j, s in enumerate(model.outputs):
-        np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+    compare_reference_csv(out, REFERENCE, model.outputs, rtol=0, atol=1e-9)
 
 
 def test_fmu_rollback_over_engine_switch_and_serialize(fmu):
@@ -260,26 +247,18 @@ def test_fmu_rollback_over_engine_switch_and_serialize(fmu):
         slave.setReal([vrs[n] for n in ("track_voltage_cmd", "F_traction", "P_fan_electric",
                                         "P_prop_electric")], [0.0, 0.0, 1300.0, 1000.0])
         slave.doStep(0.0, 0.05)
-        state = slave.getFMUstate()
-        assert slave.getReal([on]) == [0.0]
-        slave.doStep(0.05, 0.2)  # the SOC crosses 0.3 in this step
-        y1 = slave.getReal(out_vr)
-        assert slave.getReal([on]) == [1.0]
-        slave.setFMUstate(state)
-        assert slave.getReal([on]) == [0.0]
-        slave.doStep(0.05, 0.2)
-        assert slave.getReal(out_vr) == y1
-        blob = slave.serializeFMUstate(state)
-        slave.doStep(0.25, 0.1)
-        restored = slave.deSerializeFMUstate(blob)
-        slave.setFMUstate(restored)
-        assert slave.getReal([on]) == [0.0]
-        slave.doStep(0.05, 0.2)
-        assert slave.getReal(out_vr) == y1
-        slave.freeFMUstate(state)
-        slave.freeFMUstate(restored)
+        # the SOC crosses 0.3 in the step (0.05, 0.2); engine_on is probed around it
+        y1, y2, y3, engine_on = rollback_step(slave, out_vr, 0.05, 0.2,
+                                              perturb_serialized=lambda: slave.doStep(0.25, 0.1),
+                                              probe=lambda: slave.getReal([on]))
     finally:
         free(slave)
+    assert engine_on["saved"] == [0.0]
+    assert engine_on["stepped"] == [1.0]
+    assert engine_on["restored"] == [0.0]
+    assert y2 == y1
+    assert engine_on["deserialized"] == [0.0]
+    assert y3 == y1
 
 
 def test_fmu_overload_is_discard(fmu):

@@ -19,9 +19,9 @@ from heactv.components.plenum import (G, Plenum, PlenumParams, QuasiStaticPlenum
                                       free_surface_stiffness, leak_gap, leakage_flow,
                                       natural_frequency_fixed, natural_frequency_free,
                                       series_stiffness, steady_state_pressure, total_heave)
-from heactv.fmus.build import build_fmu
 
-from _fmi import free, open_slave, run_series
+from _fmi import (build_module_fmus, compare_reference_csv, fmu_series, free, open_slave,
+                  rollback_step, write_reference_csv)
 
 REFERENCE = Path(__file__).parent / "reference" / "plenum.csv"
 
@@ -40,15 +40,7 @@ def reference_case():
 def write_reference(path: Path = REFERENCE) -> None:
     """Write the reference CSV: time, inputs, outputs (17 significant digits)."""
     model, times, inputs = reference_case()
-    out = simulate(model, times, inputs)
-    names = ["time"] + [s.name for s in model.inputs] + [s.name for s in model.outputs]
-    np.savetxt(path, np.column_stack([times, inputs, out]), delimiter=",", header=",".join(names),
-               comments="", fmt="%.17g")
-
-
-def _read_reference():
-    data = np.genfromtxt(REFERENCE, delimiter=",", names=True)
-    return data
+    write_reference_csv(path, model, times, inputs)
 
 
 # -- physics ------------------------------------------------------------------------------------
@@ -243,16 +235,11 @@ def test_invalid_parameters(changes):
 def test_reference_component():
     model, times, inputs = reference_case()
     out = simulate(model, times, inputs)
-    ref = _read_reference()
-    for j, s in enumerate(model.outputs):
-        np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+    compare_reference_csv(out, REFERENCE, model.outputs, rtol=0, atol=1e-9)
 
 
 # -- FMUs -----------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    d = tmp_path_factory.mktemp("plenum_fmu")
-    return {"plenum": build_fmu("plenum", d), "plenum_qs": build_fmu("plenum_qs", d)}
+fmus = build_module_fmus("plenum", "plenum_qs")
 
 
 @pytest.mark.parametrize("name", ["plenum", "plenum_qs"])
@@ -264,17 +251,10 @@ def test_fmu_validates(fmus, name):
 def test_fmu_equals_component(fmus, name, cls):
     model, times, inputs = reference_case()
     model = cls(model.params)
-    slave, vrs, _ = open_slave(fmus[name], parameters={"omega_fan0": 250.0})
-    try:
-        out = run_series(slave, vrs, [s.name for s in cls.inputs], [s.name for s in cls.outputs],
-                         times, inputs)
-    finally:
-        free(slave)
+    out = fmu_series(fmus[name], cls, times, inputs, parameters={"omega_fan0": 250.0})
     np.testing.assert_allclose(out, simulate(model, times, inputs), rtol=1e-12, atol=1e-12)
     if cls is Plenum:
-        ref = _read_reference()
-        for j, s in enumerate(cls.outputs):
-            np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+        compare_reference_csv(out, REFERENCE, cls.outputs, rtol=0, atol=1e-9)
 
 
 def test_fmu_rollback_and_serialize(fmus):
@@ -285,23 +265,12 @@ def test_fmu_rollback_and_serialize(fmus):
         slave.setReal([vrs["fan_speed_cmd"], vrs["plate_gap"]], [300.0, 0.002])
         for k in range(5):
             slave.doStep(k * 0.02, 0.02)
-        state = slave.getFMUstate()
-        slave.doStep(0.1, 0.02)
-        y1 = slave.getReal(out_vr)
-        slave.setFMUstate(state)
-        slave.doStep(0.1, 0.02)
-        y2 = slave.getReal(out_vr)
-        assert y1 == y2  # bit-identical
-        blob = slave.serializeFMUstate(state)
-        slave.doStep(0.12, 0.02)
-        restored = slave.deSerializeFMUstate(blob)
-        slave.setFMUstate(restored)
-        slave.doStep(0.1, 0.02)
-        assert slave.getReal(out_vr) == y1
-        slave.freeFMUstate(state)
-        slave.freeFMUstate(restored)
+        y1, y2, y3, _ = rollback_step(slave, out_vr, 0.1, 0.02,
+                                      perturb_serialized=lambda: slave.doStep(0.12, 0.02))
     finally:
         free(slave)
+    assert y1 == y2  # bit-identical
+    assert y3 == y1
 
 
 if __name__ == "__main__":

@@ -16,9 +16,9 @@ from heactv.components._subsystem import simulate
 from heactv.components.errors import ParameterError
 from heactv.components.propeller import (Propeller, PropellerParams, ideal_power, induced_velocity,
                                          shaft_power)
-from heactv.fmus.build import build_fmu
 
-from _fmi import free, open_slave, run_series
+from _fmi import (build_module_fmu, compare_reference_csv, fmu_series, free, open_slave,
+                  rollback_step, write_reference_csv)
 
 REFERENCE = Path(__file__).parent / "reference" / "propeller.csv"
 
@@ -36,10 +36,7 @@ def reference_case():
 def write_reference(path: Path = REFERENCE) -> None:
     """Write the reference CSV: time, inputs, outputs (17 significant digits)."""
     model, times, inputs = reference_case()
-    out = simulate(model, times, inputs)
-    names = ["time"] + [s.name for s in model.inputs] + [s.name for s in model.outputs]
-    np.savetxt(path, np.column_stack([times, inputs, out]), delimiter=",", header=",".join(names),
-               comments="", fmt="%.17g")
+    write_reference_csv(path, model, times, inputs)
 
 
 def _run(model, u, t_end, h, x0=None):
@@ -139,15 +136,11 @@ def test_invalid_parameters(changes):
 def test_reference_component():
     model, times, inputs = reference_case()
     out = simulate(model, times, inputs)
-    ref = np.genfromtxt(REFERENCE, delimiter=",", names=True)
-    for j, s in enumerate(model.outputs):
-        np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+    compare_reference_csv(out, REFERENCE, model.outputs, rtol=0, atol=1e-9)
 
 
 # -- FMU ------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    return build_fmu("propeller", tmp_path_factory.mktemp("propeller_fmu"))
+fmu = build_module_fmu("propeller")
 
 
 def test_fmu_validates(fmu):
@@ -156,16 +149,9 @@ def test_fmu_validates(fmu):
 
 def test_fmu_equals_component_and_reference(fmu):
     model, times, inputs = reference_case()
-    slave, vrs, _ = open_slave(fmu)
-    try:
-        out = run_series(slave, vrs, [s.name for s in model.inputs], [s.name for s in model.outputs],
-                         times, inputs)
-    finally:
-        free(slave)
+    out = fmu_series(fmu, model, times, inputs)
     np.testing.assert_allclose(out, simulate(model, times, inputs), rtol=1e-12, atol=1e-12)
-    ref = np.genfromtxt(REFERENCE, delimiter=",", names=True)
-    for j, s in enumerate(model.outputs):
-        np.testing.assert_allclose(out[:, j], ref[s.name], rtol=0, atol=1e-9, err_msg=s.name)
+    compare_reference_csv(out, REFERENCE, model.outputs, rtol=0, atol=1e-9)
 
 
 def test_fmu_parameter_is_applied(fmu):
@@ -183,22 +169,12 @@ def test_fmu_rollback_and_serialize(fmu):
         slave.setReal([vrs["voltage_cmd"], vrs["v_air"]], [12.0, 1.0])
         for k in range(5):
             slave.doStep(k * 0.05, 0.05)
-        state = slave.getFMUstate()
-        slave.doStep(0.25, 0.05)
-        y1 = slave.getReal(out_vr)
-        slave.setFMUstate(state)
-        slave.doStep(0.25, 0.05)
-        assert slave.getReal(out_vr) == y1
-        blob = slave.serializeFMUstate(state)
-        slave.doStep(0.3, 0.05)
-        restored = slave.deSerializeFMUstate(blob)
-        slave.setFMUstate(restored)
-        slave.doStep(0.25, 0.05)
-        assert slave.getReal(out_vr) == y1
-        slave.freeFMUstate(state)
-        slave.freeFMUstate(restored)
+        y1, y2, y3, _ = rollback_step(slave, out_vr, 0.25, 0.05,
+                                      perturb_serialized=lambda: slave.doStep(0.3, 0.05))
     finally:
         free(slave)
+    assert y2 == y1
+    assert y3 == y1
 
 
 if __name__ == "__main__":

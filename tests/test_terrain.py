@@ -48,12 +48,9 @@ def reference_series():
 
 
 def write_reference(path: Path = REFERENCE) -> None:
+    from _fmi import write_reference_csv
     times, u = reference_series()
-    y = simulate(T.Terrain(reference_params()), times, u)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    header = ",".join(["time"] + [s.name for s in T.Terrain.outputs])
-    np.savetxt(path, np.column_stack([times, y]), delimiter=",", header=header, comments="",
-               fmt="%.17g")
+    write_reference_csv(path, T.Terrain(reference_params()), times, u, with_inputs=False)
 
 
 # ----------------------------------------------------------------------------- pure functions
@@ -272,71 +269,31 @@ def test_feedthrough_is_exact():
 
 # ----------------------------------------------------------------------------- FMU
 fmpy = pytest.importorskip("fmpy")
-from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
+from _fmi import (build_module_fmu, drive, extracted, fmu_series, free, open_slave,  # noqa: E402
+                  output_dependencies, read_reference, rollback_step, set_and_step)
 
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    from heactv.fmus.build import build_fmu
-    path = build_fmu("terrain", tmp_path_factory.mktemp("terrain_fmu"))
-    md = read_model_description(path)
-    unzip = extract(path, unzipdir=str(tmp_path_factory.mktemp("terrain_unzip")))
-    return path, md, unzip
-
-
-def _instance(fmu, name, params=None, start=0.0):
-    path, md, unzip = fmu
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    types = {v.name: v.type for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    s.instantiate()
-    s.setupExperiment(startTime=start)
-    s.enterInitializationMode()
-    for k, val in (params or {}).items():
-        if types[k] == "Boolean":
-            s.setBoolean([vr[k]], [bool(val)])
-        elif types[k] == "Integer":
-            s.setInteger([vr[k]], [int(val)])
-        else:
-            s.setReal([vr[k]], [float(val)])
-    s.exitInitializationMode()
-    return s, vr  # kept alive until process end (never unload a pythonfmu binary)
-
-
-def _run(s, vr, times, u):
-    ins = [vr[sig.name] for sig in T.Terrain.inputs]
-    outs = [vr[sig.name] for sig in T.Terrain.outputs]
-    y = np.empty((len(times), len(outs)))
-    for k, t in enumerate(times):
-        s.setReal(ins, list(map(float, u[k])))
-        y[k] = s.getReal(outs)
-        if k + 1 < len(times):
-            s.doStep(currentCommunicationPoint=t, communicationStepSize=times[k + 1] - t)
-    return y
+fmu = build_module_fmu("terrain")
 
 
 def test_fmu_validates(fmu):
-    assert validate_fmu(str(fmu[0])) == []
+    assert validate_fmu(str(fmu)) == []
 
 
 def test_fmu_model_structure(fmu):
-    md = fmu[1]
-    by_name = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
+    by_name = output_dependencies(fmu)
     for sig in T.Terrain.outputs:
         assert by_name[sig.name] == sorted(T.Terrain.feedthrough.get(sig.name, ())), sig.name
 
 
 def test_fmu_matches_component_and_reference(fmu):
     times, u = reference_series()
-    s, vr = _instance(fmu, "cmp", PATCH_PARAMS)
-    y = _run(s, vr, times, u)
+    y = fmu_series(fmu, T.Terrain, times, u, "cmp", PATCH_PARAMS)
     want = simulate(T.Terrain(reference_params()), times, u)
     assert_allclose(y, want, rtol=1e-12, atol=1e-12, err_msg="FMU vs component")
-    ref = np.loadtxt(REFERENCE, delimiter=",", skiprows=1)
-    header = REFERENCE.read_text().splitlines()[0].split(",")
+    header, ref = read_reference(REFERENCE)
     assert header == ["time"] + [sig.name for sig in T.Terrain.outputs]
     assert_allclose(ref[:, 0], times, rtol=0, atol=1e-12)
     assert_allclose(y, ref[:, 1:], rtol=0, atol=1e-9, err_msg="FMU vs tests/reference/terrain.csv")
@@ -344,39 +301,36 @@ def test_fmu_matches_component_and_reference(fmu):
 
 def test_fmu_rollback_and_serialize(fmu):
     times, u = reference_series()
-    s, vr = _instance(fmu, "rollback", PATCH_PARAMS)
-    ins = [vr[sig.name] for sig in T.Terrain.inputs]
-    outs = [vr[sig.name] for sig in T.Terrain.outputs]
-    _run(s, vr, times[:10], u[:10])
-    s.setReal(ins, list(map(float, u[12])))
-    state = s.getFMUstate()
-    s.doStep(currentCommunicationPoint=times[9], communicationStepSize=0.05)
-    y1 = s.getReal(outs)
-    s.setReal(ins, list(map(float, u[30])))
-    s.doStep(currentCommunicationPoint=times[10], communicationStepSize=0.05)
-    s.setFMUstate(state)
-    s.doStep(currentCommunicationPoint=times[9], communicationStepSize=0.05)
-    y2 = s.getReal(outs)
-    assert_array_equal(y1, y2, err_msg="rollback is bit-identical")
-    blob = s.serializeFMUstate(state)
-    state2 = s.deSerializeFMUstate(blob)
-    s.setReal(ins, list(map(float, u[40])))
-    s.setFMUstate(state2)
-    s.doStep(currentCommunicationPoint=times[9], communicationStepSize=0.05)
-    assert_array_equal(s.getReal(outs), y1, err_msg="serialize round trip is bit-identical")
+    s, vr, _ = open_slave(fmu, "rollback", parameters=PATCH_PARAMS)
+    try:
+        ins = [vr[sig.name] for sig in T.Terrain.inputs]
+        outs = [vr[sig.name] for sig in T.Terrain.outputs]
+        drive(s, vr, T.Terrain, times[:10], u[:10])
+        s.setReal(ins, list(map(float, u[12])))
+        r = rollback_step(s, outs, times[9], 0.05,
+                          perturb=set_and_step(s, ins, u[30], times[10], 0.05),
+                          perturb_serialized=set_and_step(s, ins, u[40]))
+    finally:
+        free(s)
+    assert_array_equal(r.first, r.again, err_msg="rollback is bit-identical")
+    assert_array_equal(r.third, r.first, err_msg="serialize round trip is bit-identical")
 
 
 def test_fmu_rejects_invalid_parameter(fmu):
-    path, md, unzip = fmu
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="bad")
-    s.instantiate()
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    s.setReal([vr["soil.phi"]], [90.0])
-    with pytest.raises(Exception):
-        s.exitInitializationMode()
+    """phi = 90 deg: logged at status Error naming the parameter; every step is refused.
+
+    exitInitializationMode itself returns OK: raising there would take pythonfmu 0.7.0's
+    error path, which leaves the host interpreter corrupted (docs/fmus.md)."""
+    from fmpy.fmi1 import FMICallException
+    log: list = []
+    s, vr, md = open_slave(fmu, "bad", parameters={"soil.phi": 90.0}, log=log)
+    try:
+        assert any("soil.phi" in m and "90" in m and "[0, 90)" in m for m in log), log
+        with pytest.raises(FMICallException) as info:
+            s.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
+        assert info.value.status == 2, "a step of an instance with an invalid parameter is discarded"
+    finally:
+        free(s)
 
 
 if __name__ == "__main__":

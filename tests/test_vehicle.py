@@ -39,12 +39,9 @@ def reference_series():
 
 
 def write_reference(path: Path = REFERENCE) -> None:
+    from _fmi import write_reference_csv
     times, u = reference_series()
-    y = simulate(V.VehicleBody(), times, u)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    header = ",".join(["time"] + [s.name for s in V.VehicleBody.outputs])
-    np.savetxt(path, np.column_stack([times, y]), delimiter=",", header=header, comments="",
-               fmt="%.17g")
+    write_reference_csv(path, V.VehicleBody(), times, u, with_inputs=False)
 
 
 def _inputs(**kw):
@@ -213,65 +210,30 @@ def test_feedthrough_is_exact():
 
 # ----------------------------------------------------------------------------- FMU
 fmpy = pytest.importorskip("fmpy")
-from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
+from _fmi import (build_module_fmu, drive, fmu_series, free, open_slave,  # noqa: E402
+                  output_dependencies, read_reference, rollback_step, set_and_step)
 
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    from heactv.fmus.build import build_fmu
-    path = build_fmu("vehicle", tmp_path_factory.mktemp("vehicle_fmu"))
-    md = read_model_description(path)
-    unzip = extract(path, unzipdir=str(tmp_path_factory.mktemp("vehicle_unzip")))
-    return path, md, unzip
-
-
-def _instance(fmu, name, params=None, start=0.0):
-    path, md, unzip = fmu
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    s.instantiate()
-    s.setupExperiment(startTime=start)
-    s.enterInitializationMode()
-    for k, val in (params or {}).items():
-        s.setReal([vr[k]], [float(val)])
-    s.exitInitializationMode()
-    return s, vr  # kept alive until process end (never unload a pythonfmu binary)
-
-
-def _run(s, vr, times, u):
-    ins = [vr[sig.name] for sig in V.VehicleBody.inputs]
-    outs = [vr[sig.name] for sig in V.VehicleBody.outputs]
-    y = np.empty((len(times), len(outs)))
-    for k, t in enumerate(times):
-        s.setReal(ins, list(map(float, u[k])))
-        y[k] = s.getReal(outs)
-        if k + 1 < len(times):
-            s.doStep(currentCommunicationPoint=t, communicationStepSize=times[k + 1] - t)
-    return y
+fmu = build_module_fmu("vehicle")
 
 
 def test_fmu_validates(fmu):
-    assert validate_fmu(str(fmu[0])) == []
+    assert validate_fmu(str(fmu)) == []
 
 
 def test_fmu_model_structure(fmu):
-    md = fmu[1]
-    by_name = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
+    by_name = output_dependencies(fmu)
     for sig in V.VehicleBody.outputs:
         assert by_name[sig.name] == sorted(V.VehicleBody.feedthrough.get(sig.name, ())), sig.name
 
 
 def test_fmu_matches_component_and_reference(fmu):
     times, u = reference_series()
-    s, vr = _instance(fmu, "cmp")
-    y = _run(s, vr, times, u)
+    y = fmu_series(fmu, V.VehicleBody, times, u, "cmp")
     want = simulate(V.VehicleBody(), times, u)
     assert_allclose(y, want, rtol=1e-12, atol=1e-12, err_msg="FMU vs component")
-    ref = np.loadtxt(REFERENCE, delimiter=",", skiprows=1)
-    header = REFERENCE.read_text().splitlines()[0].split(",")
+    header, ref = read_reference(REFERENCE)
     assert header == ["time"] + [sig.name for sig in V.VehicleBody.outputs]
     assert_allclose(ref[:, 0], times, rtol=0, atol=1e-12)
     assert_allclose(y, ref[:, 1:], rtol=0, atol=1e-9, err_msg="FMU vs tests/reference/vehicle.csv")
@@ -281,35 +243,25 @@ def test_fmu_parameters_and_start_time(fmu):
     times = 10.0 + np.arange(30) * 0.03
     _, u = reference_series()
     params = {"z0": 0.05, "k_s": 15000.0, "v0": 1.0}
-    s, vr = _instance(fmu, "params", params, start=10.0)
-    y = _run(s, vr, times, u[:30])
+    y = fmu_series(fmu, V.VehicleBody, times, u[:30], "params", params, start_time=10.0)
     want = simulate(V.VehicleBody(V.VehicleParams(**params)), times, u[:30])
     assert_allclose(y, want, rtol=1e-12, atol=1e-12, err_msg="FMU with parameters vs component")
 
 
 def test_fmu_rollback_and_serialize(fmu):
     times, u = reference_series()
-    s, vr = _instance(fmu, "rollback")
-    ins = [vr[sig.name] for sig in V.VehicleBody.inputs]
-    outs = [vr[sig.name] for sig in V.VehicleBody.outputs]
-    _run(s, vr, times[:50], u[:50])
-    t = times[49]
-    state = s.getFMUstate()
-    s.doStep(currentCommunicationPoint=t, communicationStepSize=0.02)
-    y1 = s.getReal(outs)
-    s.setReal(ins, list(map(float, u[100])))
-    s.doStep(currentCommunicationPoint=t + 0.02, communicationStepSize=0.02)
-    s.setFMUstate(state)
-    s.doStep(currentCommunicationPoint=t, communicationStepSize=0.02)
-    y2 = s.getReal(outs)
-    assert_array_equal(y1, y2, err_msg="rollback is bit-identical")
-    blob = s.serializeFMUstate(state)
-    state2 = s.deSerializeFMUstate(blob)
-    s.setReal(ins, list(map(float, u[120])))
-    s.doStep(currentCommunicationPoint=t + 0.02, communicationStepSize=0.02)
-    s.setFMUstate(state2)
-    s.doStep(currentCommunicationPoint=t, communicationStepSize=0.02)
-    assert_array_equal(s.getReal(outs), y1, err_msg="serialize round trip is bit-identical")
+    s, vr, _ = open_slave(fmu, "rollback")
+    try:
+        ins = [vr[sig.name] for sig in V.VehicleBody.inputs]
+        outs = [vr[sig.name] for sig in V.VehicleBody.outputs]
+        drive(s, vr, V.VehicleBody, times[:50], u[:50])
+        t = times[49]
+        r = rollback_step(s, outs, t, 0.02, perturb=set_and_step(s, ins, u[100], t + 0.02, 0.02),
+                          perturb_serialized=set_and_step(s, ins, u[120], t + 0.02, 0.02))
+    finally:
+        free(s)
+    assert_array_equal(r.first, r.again, err_msg="rollback is bit-identical")
+    assert_array_equal(r.third, r.first, err_msg="serialize round trip is bit-identical")
 
 
 if __name__ == "__main__":
