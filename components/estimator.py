@@ -73,6 +73,18 @@ class EstimatorParams(Parameters):
     rate_omega: float = param(100.0, "Hz", "sensors.py omega_sprocket_rate", low=0.0, low_open=True,
                               doc="encoder rate")
     rate_z: float = param(20.0, "Hz", "sensors.py z_rate", low=0.0, low_open=True, doc="ultrasonic rate")
+    input_delay: float = param(0.0, "s", "assumption: 0 for a host that passes values within the step; "
+                               "the communication step in the default system (the sensors' output of sample "
+                               "k reaches the estimator one step after t_k)", low=0.0,
+                               doc="transport delay of the measurements: sample k of a sensor is taken as "
+                                   "arrived at t0 + k T_m + input_delay")
+    v_min_encoder: float = param(0.0, "m/s", "assumption: slip is ill-defined near standstill (the "
+                                 "controller's v_slip_min is 0.3 m/s); 0 = always use the encoder", low=0.0,
+                                 doc="encoder updates are skipped while |v_hat| is below this speed")
+    slip_min: float = param(-0.5, "1", "assumption: the range of slip0", high=0.0,
+                            doc="lower bound the slip estimate is projected onto after each update")
+    slip_max: float = param(0.9, "1", "assumption: the range of slip0 (keeps 1 - i above the 0.05 floor)",
+                            low=0.0, high=0.95, doc="upper bound the slip estimate is projected onto")
     # process noise
     q_bias: float = param(2.5e-7, "m2/s5", "sensors.py a_x_bias_q", low=0.0,
                           doc="bias random-walk intensity")
@@ -331,12 +343,23 @@ class Estimator(Subsystem):
             self._predict(a_m)
         values = {"omega": (u[0], u[1]), "v": (u[2], u[3]), "z": (u[6], u[7])}
         for j, m in enumerate(_MEAS):
-            km = math.floor((t - p.t0) / (1.0 / self._rates[m]) + _EPS)
+            # sample index of the newest sample that has arrived (transport delay input_delay)
+            km = math.floor((t - p.t0 - p.input_delay) / (1.0 / self._rates[m]) + _EPS)
             if km > int(x[14 + j]):
                 x[14 + j] = float(km)
                 z_m, valid = values[m]
+                if m == "omega" and abs(float(np.ravel(self.filter.x)[IV])) < p.v_min_encoder:
+                    continue  # near standstill: slip ill-defined, the encoder would pin a wrong v
                 if valid > 0.5 and math.isfinite(z_m):
                     x[10 + j] = self._update(m, float(z_m))
+                    # project the slip onto [slip_min, slip_max] (state constraint)
+                    xf = self.filter.x
+                    xi = float(np.ravel(xf)[II])
+                    if not p.slip_min <= xi <= p.slip_max:
+                        if xf.ndim == 2:
+                            xf[II, 0] = min(max(xi, p.slip_min), p.slip_max)
+                        else:
+                            xf[II] = min(max(xi, p.slip_min), p.slip_max)
         x[13] = float(k)
         self._publish(x)
         return x

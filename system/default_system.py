@@ -25,7 +25,9 @@ from .description import Component, System
 from .errors import FMUFileError
 
 __all__ = ["COMPONENTS", "CONNECTIONS", "CONTROLLER_CONNECTIONS", "SCENARIO", "SUMMARY",
-           "default_system", "ensure_fmus", "summarize", "run_default", "SOIL_SARAWAK"]
+           "default_system", "ensure_fmus", "summarize", "run_default", "SOIL_SARAWAK",
+           "ESTIMATION_COMPONENTS", "SENSOR_CONNECTIONS", "ESTIMATOR_CONNECTIONS",
+           "ESTIMATED_CONTROLLER_CONNECTIONS", "ESTIMATION", "estimation_parameters", "estimator_errors"]
 
 #: components of the plain system (FMU name = subsystem name)
 COMPONENTS: tuple[str, ...] = ("vehicle", "terrain", "plenum", "propeller", "electrical", "controller")
@@ -66,6 +68,52 @@ CONTROLLER_CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("electrical.v_bus", "controller.v_bus"),
 )
 
+#: components added by ``estimation=True``
+ESTIMATION_COMPONENTS: tuple[str, ...] = ("sensors", "estimator")
+
+#: docs/architecture.md, "Controller, sensors, estimator": the truth into the sensors
+SENSOR_CONNECTIONS: tuple[tuple[str, str], ...] = (
+    ("electrical.omega_sprocket", "sensors.omega_sprocket"),
+    ("vehicle.v", "sensors.v"),
+    ("vehicle.a_x", "sensors.a_x"),
+    ("vehicle.z", "sensors.z"),
+    ("plenum.p_cushion", "sensors.p_cushion"),
+    ("electrical.v_bus", "sensors.v_bus"),
+    ("electrical.i_batt", "sensors.i_batt"),
+)
+
+#: the measurements (and their validity flags) into the estimator
+ESTIMATOR_CONNECTIONS: tuple[tuple[str, str], ...] = tuple(
+    (f"sensors.{n}_{kind}", f"estimator.{n}_{kind}")
+    for n in ("omega_sprocket", "v", "a_x", "z") for kind in ("meas", "valid"))
+
+#: the controller's inputs with sensors and estimator (replace CONTROLLER_CONNECTIONS)
+ESTIMATED_CONTROLLER_CONNECTIONS: tuple[tuple[str, str], ...] = (
+    ("estimator.v_hat", "controller.v"),
+    ("estimator.slip_hat", "controller.slip"),
+    ("estimator.z_hat", "controller.z"),
+    ("sensors.p_cushion_meas", "controller.p_cushion"),
+    ("sensors.v_bus_meas", "controller.v_bus"),
+)
+
+#: The one place of the sensor/estimator data.  The sensors' sigmas and rates, the
+#: accelerometer noise and bias random walk, the grid origin t0 and the sprocket radius are
+#: written into BOTH the sensors and the estimator by :func:`estimation_parameters` (the
+#: estimator's measurement model must match the sensors).  ``sensors`` entries not given
+#: here keep the sensors' defaults (components/sensors.py SOURCES), which are copied too.
+#: The process-noise intensities ``q_slip``, ``q_z`` were tuned on the tuning seeds
+#: (heactv.system.estimation.TUNING_SEEDS), never on the evaluation seeds.
+ESTIMATION: dict[str, Any] = {
+    "seed": 0,                 # sensors' noise seed (evaluate-estimator varies it)
+    "t0": 0.0,                 # origin of every sample grid [s]
+    "filter_type": 0,          # 0 EKF, 1 UKF
+    "estimator_rate_hz": 100.0,
+    "sensors": {},             # {"v": {"sigma": 0.05, "rate": 10.0}, ...}: overrides of the sensor defaults
+    "q_slip": 1.0,             # [1/s]
+    "q_z": 1e-3,               # [m2/s3]
+    "v_min_encoder": 1.0,      # [m/s] no encoder update near standstill (start-up slip swings)
+}
+
 SOIL_SARAWAK: dict[str, float] = {  # P2 Table 1 (Sarawak), the terrain FMU's defaults
     "k_p": 59650.0, "m_m": 7420.0, "c": 380.0, "phi": 20.0, "K_w": 0.0124,
 }
@@ -78,6 +126,7 @@ SCENARIO: dict[str, Any] = {
     "patch1": {"x_start": 15.0, "x_end": 35.0, "factor_k_p": 0.5, "factor_m_m": 0.5},
     "stop_time_s": 60.0,
     "step_s": 0.01,
+    "estimation": ESTIMATION,
 }
 
 
@@ -102,6 +151,59 @@ def scenario_parameters(scenario: Mapping[str, Any] = SCENARIO) -> dict[str, dic
         },
     }
     return params
+
+
+def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
+                          vehicle_params: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Parameters of the ``sensors`` and ``estimator`` components from ``scenario["estimation"]``.
+
+    Shared quantities (sigmas, rates, accelerometer noise and bias random walk, t0, the
+    sprocket radius of the vehicle) come from one place, so the estimator's models match
+    the sensors.
+    """
+    from heactv.components.sensors import SOURCES
+    from heactv.components.vehicle import VehicleParams
+    est = {**ESTIMATION, **dict(scenario.get("estimation", {}) or {})}
+    sens_over = dict(est.get("sensors", {}) or {})
+    sig: dict[str, float] = {}
+    rate: dict[str, float] = {}
+    for n, (sigma, r, _src) in SOURCES.items():
+        o = sens_over.get(n, {})
+        sig[n] = float(o.get("sigma", sigma))
+        rate[n] = float(o.get("rate", r))
+    from heactv.components.sensors import SensorParams
+    sp = SensorParams()
+    a_x_bias_q = float(est.get("a_x_bias_q", sp.a_x_bias_q))
+    a_x_bias_sigma = float(est.get("a_x_bias_sigma", sp.a_x_bias_sigma))
+    r_sprocket = float((vehicle_params or {}).get("r_sprocket", VehicleParams().r_sprocket))
+    t0 = float(est["t0"])
+    sensors: dict[str, Any] = {"seed": int(est["seed"]), "t0": t0, "a_x_bias_q": a_x_bias_q,
+                               "a_x_bias_sigma": a_x_bias_sigma}
+    for n in SOURCES:
+        sensors[f"{n}_sigma"] = sig[n]
+        sensors[f"{n}_rate"] = rate[n]
+    estimator: dict[str, Any] = {
+        "filter_type": int(est["filter_type"]), "rate": float(est["estimator_rate_hz"]), "t0": t0,
+        "r_sprocket": r_sprocket,
+        "sigma_v": sig["v"], "sigma_omega": sig["omega_sprocket"], "sigma_z": sig["z"],
+        "sigma_a": sig["a_x"], "rate_v": rate["v"], "rate_omega": rate["omega_sprocket"],
+        "rate_z": rate["z"], "q_bias": a_x_bias_q,
+        "q_slip": float(est["q_slip"]), "q_z": float(est["q_z"]),
+        # a sensor sample taken at t_k reaches the estimator at the next communication point
+        "input_delay": float(scenario["step_s"]),
+    }
+    for k in ("v_min_encoder", "slip_min", "slip_max", "v0", "slip0", "z0", "std_v0", "std_slip0", "std_z0", "std_z_dot0", "std_bias0",
+              "ukf_alpha", "ukf_beta", "ukf_kappa"):
+        if k in est:
+            estimator[k] = float(est[k])
+    return {"sensors": sensors, "estimator": estimator}
+
+
+def _rate_multiple(rate_hz: float, step: float) -> int:
+    """Communication step of a component sampling at ``rate_hz`` as a multiple of ``step``
+    (1 unless its period is a whole multiple of the base step)."""
+    m = 1.0 / (rate_hz * step)
+    return max(1, int(round(m))) if abs(m - round(m)) < 1e-9 else 1
 
 
 def _fmu_is_current(path: Path, name: str) -> bool:
@@ -134,8 +236,15 @@ def ensure_fmus(names=COMPONENTS, build_dir: str | Path | None = None, *, build:
 
 
 def default_system(build_dir: str | Path | None = None, *, build: bool = True,
-                   scenario: Mapping[str, Any] = SCENARIO, strict: bool = True) -> System:
+                   scenario: Mapping[str, Any] = SCENARIO, strict: bool = True,
+                   estimation: bool = True) -> System:
     """The default scenario as a :class:`System` (FMUs built if missing or stale).
+
+    ``estimation=True`` (default): with the ``sensors`` and ``estimator`` FMUs; the
+    controller reads ``estimator.v_hat/slip_hat/z_hat`` and ``sensors.p_cushion_meas/
+    v_bus_meas`` (docs/architecture.md, docs/estimation.md).  The sensors step at the base
+    step; the estimator at the multiple of it equal to its period when it is one (100 Hz at
+    10 ms: every step).  ``estimation=False``: the controller reads the truth.
 
     A connection of the table whose variable the built FMU does not offer is refused
     (FMUFileError); with ``strict=False`` it is left out with a warning (for trying out
@@ -143,14 +252,22 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     """
     import warnings
     from .fmu import load_fmu
-    fmus = ensure_fmus(COMPONENTS, build_dir, build=build)
+    names = COMPONENTS + (ESTIMATION_COMPONENTS if estimation else ())
+    fmus = ensure_fmus(names, build_dir, build=build)
+    step = float(scenario["step_s"])
     s = System(name="heactv_default", start_time=0.0, stop_time=float(scenario["stop_time_s"]),
-               step=float(scenario["step_s"]))
+               step=step)
     params = scenario_parameters(scenario)
-    for n in COMPONENTS:
-        s.components[n] = Component(n, fmus[n], dict(params.get(n, {})))
+    rates: dict[str, int] = {}
+    if estimation:
+        params.update(estimation_parameters(scenario, params.get("vehicle")))
+        rates["estimator"] = _rate_multiple(params["estimator"]["rate"], step)
+    for n in names:
+        s.components[n] = Component(n, fmus[n], dict(params.get(n, {})), rate=rates.get(n, 1))
     files = {n: load_fmu(p) for n, p in fmus.items()}
-    for a, b in CONNECTIONS + CONTROLLER_CONNECTIONS:
+    conns = CONNECTIONS + (SENSOR_CONNECTIONS + ESTIMATOR_CONNECTIONS + ESTIMATED_CONTROLLER_CONNECTIONS
+                           if estimation else CONTROLLER_CONNECTIONS)
+    for a, b in conns:
         missing = [e for e in (a, b) if e.split(".", 1)[1] not in files[e.split(".", 1)[0]].variables]
         if missing:
             msg = f"default system: connection {a} -> {b} left out: no variable {', '.join(missing)}"
@@ -163,6 +280,7 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     s.metadata["iterate_loops"] = False  # no algebraic loop: the controller samples v_bus
     s.metadata["stop_condition"] = f"vehicle.x >= {float(scenario['distance_m']):g}"
     s.metadata["summary"] = "default"
+    s.metadata["estimation"] = bool(estimation)
     return s
 
 
@@ -182,7 +300,43 @@ SUMMARY: dict[str, tuple[str, str, tuple[str, ...]]] = {
                                      ("vehicle.load_ratio", "time")),
     "energy_used_Wh": ("Wh", "battery energy drawn", ("electrical.E_drawn",)),
     "final_soc": ("1", "battery state of charge at the end", ("electrical.soc",)),
+    "estimator_slip_rmse_pp": ("pp", "RMS of estimator.slip_hat - vehicle.slip (percentage points; "
+                               "t >= ESTIMATOR_RMSE_T_SKIP and vehicle.v >= ESTIMATOR_RMSE_V_MIN)", ("estimator.slip_hat", "vehicle.slip", "time")),
+    "estimator_sinkage_rmse_mm": ("mm", "RMS of estimator.z_hat - vehicle.z (t >= ESTIMATOR_RMSE_T_SKIP)",
+                                  ("estimator.z_hat", "vehicle.z", "time")),
 }
+
+#: the estimator RMSEs leave out the first second (the filter converging from its initial
+#: guess: z0 = 0 against ~86 mm true static sinkage)
+ESTIMATOR_RMSE_T_SKIP = 1.0
+#: the slip RMSE only counts samples with a true speed of at least this (below it the slip
+#: of the plant swings by tens of percent within 0.1 s and the estimator skips the encoder)
+ESTIMATOR_RMSE_V_MIN = 1.0
+
+
+def estimator_errors(columns: Mapping[str, np.ndarray], t_skip: float = ESTIMATOR_RMSE_T_SKIP
+                     ) -> dict[str, float | None]:
+    """RMS errors of the estimator against the truth over the recorded samples with
+    ``time >= t_skip``: ``{"estimator_slip_rmse_pp", "estimator_sinkage_rmse_mm"}``
+    (None when the columns are missing)."""
+    out: dict[str, float | None] = {"estimator_slip_rmse_pp": None, "estimator_sinkage_rmse_mm": None}
+    t = columns.get("time")
+    if t is None or len(t) == 0:
+        return out
+    t = np.asarray(t, dtype=float)
+    sel0 = t >= t[0] + t_skip
+    vt = columns.get("vehicle.v")
+    for key, est, true, scale in (("estimator_slip_rmse_pp", "estimator.slip_hat", "vehicle.slip", 100.0),
+                                  ("estimator_sinkage_rmse_mm", "estimator.z_hat", "vehicle.z", 1000.0)):
+        a, b = columns.get(est), columns.get(true)
+        sel = sel0
+        if key == "estimator_slip_rmse_pp" and vt is not None:
+            sel = sel0 & (np.asarray(vt, dtype=float) >= ESTIMATOR_RMSE_V_MIN)
+        if a is None or b is None or not np.any(sel):
+            continue
+        e = np.asarray(a, dtype=float)[sel] - np.asarray(b, dtype=float)[sel]
+        out[key] = float(scale * np.sqrt(np.mean(e * e)))
+    return out
 
 
 def _tmean(t: np.ndarray, y: np.ndarray) -> float:
@@ -211,20 +365,23 @@ def summarize(columns: Mapping[str, np.ndarray], status: str = "", steps: int | 
     out["mean_load_distribution_ratio"] = _tmean(t, lr) if lr is not None else None
     out["energy_used_Wh"] = float(e[-1] - e[0]) / 3600.0 if e is not None else None
     out["final_soc"] = float(soc[-1]) if soc is not None else None
+    out.update(estimator_errors(columns))  # None without the estimator's columns
     return out
 
 
 def run_default(*, build_dir: str | Path | None = None, out: str | Path | None = None,
                 step: float | None = None, stop_time: float | None = None,
                 algorithm: str = "jacobi", overrides: Mapping[str, Any] | None = None,
+                estimation: bool = True, scenario: Mapping[str, Any] = SCENARIO,
                 **master_kwargs: Any):
     """Run the default scenario; returns ``(RunResult, summary dict)``.
 
-    ``overrides``: ``{"component.parameter": value}``.  Other keyword arguments go to
+    ``overrides``: ``{"component.parameter": value}``.  ``estimation``: see
+    :func:`default_system`.  Other keyword arguments go to
     :class:`~heactv.system.master.Master`.
     """
     from .master import Master
-    s = default_system(build_dir)
+    s = default_system(build_dir, scenario=scenario, estimation=estimation)
     for k, v in (overrides or {}).items():
         s.set(k, v)
     master_kwargs.setdefault("iterate_loops", s.metadata.get("iterate_loops", False))

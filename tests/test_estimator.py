@@ -11,9 +11,8 @@ from fmpy.validation import validate_fmu
 from heactv.components._subsystem import simulate
 from heactv.components.estimator import IB, IV, IZ, IZD, Estimator, EstimatorParams
 from heactv.components.sensors import SensorParams, Sensors
-from heactv.fmus.build import build_fmu
 
-from _fmi import free, open_slave
+from _fmi import build_module_fmu, free, open_slave, replay_from_saved_state
 
 FMU_NAME = "estimator"
 R_SPROCKET = 0.1
@@ -130,22 +129,7 @@ def test_extra_state_round_trip_is_exact(filter_type):
 
 
 # -- FMU -----------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def fmu_path(tmp_path_factory):
-    return build_fmu(FMU_NAME, tmp_path_factory.mktemp(FMU_NAME))
-
-
-def _drive(slave, vrs, model, times, inputs, k0=0, out=None):
-    in_vr = [vrs[s.name] for s in model.inputs]
-    out_vr = [vrs[s.name] for s in model.outputs]
-    out = np.empty((len(times), len(out_vr))) if out is None else out
-    for k in range(k0, len(times)):
-        slave.setReal(in_vr, [float(v) for v in inputs[k]])
-        out[k] = slave.getReal(out_vr)
-        if k + 1 < len(times):
-            slave.doStep(currentCommunicationPoint=float(times[k]),
-                         communicationStepSize=float(times[k + 1] - times[k]))
-    return out
+fmu_path = build_module_fmu(FMU_NAME)
 
 
 def test_fmu_validates(fmu_path):
@@ -159,19 +143,9 @@ def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path, filter_typ
     ref = simulate(Estimator(EstimatorParams(filter_type=filter_type)), times, ui)
     slave, vrs, _ = open_slave(fmu_path, f"est{filter_type}", parameters={"filter_type": filter_type})
     try:
-        k_save = 120
-        out = _drive(slave, vrs, Estimator, times[:k_save + 1], ui)
-        out = np.vstack([out, np.empty((len(times) - k_save - 1, out.shape[1]))])
-        state = slave.getFMUstate()
-        blob = slave.serializeFMUstate(state)
-        first = _drive(slave, vrs, Estimator, times, ui, k0=k_save, out=out.copy())
-        np.testing.assert_allclose(first, ref, rtol=0, atol=1e-12)
-        slave.setFMUstate(state)
-        again = _drive(slave, vrs, Estimator, times, ui, k0=k_save, out=out.copy())
-        assert np.array_equal(again, first)
-        slave.setFMUstate(slave.deSerializeFMUstate(blob))
-        third = _drive(slave, vrs, Estimator, times, ui, k0=k_save, out=out.copy())
-        assert np.array_equal(third, first)
-        slave.freeFMUstate(state)
+        first, again, third = replay_from_saved_state(slave, vrs, Estimator, times, ui, k_save=120)
     finally:
         free(slave)
+    np.testing.assert_allclose(first, ref, rtol=0, atol=1e-12)
+    assert np.array_equal(again, first)
+    assert np.array_equal(third, first)

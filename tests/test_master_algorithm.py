@@ -271,7 +271,7 @@ def test_default_system_short_run(tmp_path):
     from heactv.system.default_system import SUMMARY, default_system, summarize
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        s = default_system()
+        s = default_system(estimation=False)
     assert set(s.components) == {"vehicle", "terrain", "plenum", "propeller", "electrical", "controller"}
     assert s.components["terrain"].parameters["patch1.k_p"] == 59650.0 / 2
     assert s.metadata["stop_condition"] == "vehicle.x >= 50"

@@ -1,0 +1,453 @@
+"""``heactv evaluate-estimator``: Monte Carlo evaluation of the speed/slip/sinkage estimator.
+
+Each Monte Carlo run is ONE closed-loop co-simulation of the default scenario
+(:func:`heactv.system.default_system.default_system` with ``estimation=True``: the
+controller reads the estimator) with its own sensor seed.  A run is described by a plain
+parameter dict (:func:`make_params`) and executed by :func:`run_one` (``params -> dict of
+arrays and scalars``), so the list of runs can go through any task runner (the project's
+``heactv.system.sweep.run_tasks`` when it is installed, otherwise a serial loop).
+
+Per run, against the simulated truth (``vehicle.slip``, ``vehicle.z``, ``vehicle.v``) over
+the recorded samples with ``t >= T_SKIP`` (the first second, the filter converging from its
+initial guess ``z0 = 0`` against ~86 mm true sinkage, is left out):
+
+* the filter: ``estimator.slip_hat``, ``estimator.z_hat``;
+* raw sensor values: slip from the encoder and the GNSS with the plant's own slip
+  definition (regularised ``1 - v_m / (r omega_m)``, :func:`heactv.components.vehicle.slip_ratio`),
+  sinkage = the ultrasonic reading ``z_m``;
+* a causal (trailing) moving average of the raw values whose window was tuned on the tuning
+  seeds (:data:`MA_WINDOW_SLIP_S`, :data:`MA_WINDOW_Z_S`).
+
+Consistency: the estimator is replayed off-line (the same :class:`Estimator` code, fed the
+recorded sensor outputs step by step exactly as the FMU was; the replay reproduces the FMU's
+outputs, checked per run) to get the full covariance ``P`` and the innovations of every
+update.  NEES ``e^T P^-1 e`` on the states with a truth (v, slip, z: 3 dof); NIS ``y^2/S`` of
+every GNSS, encoder and ultrasonic update (1 dof).  Both are averaged over the N runs at each
+instant and compared with the N-run 95 % band ``chi2.ppf([0.025, 0.975], N dof) / N``.
+
+Seeds: the filter's process noise (``q_slip``, ``q_z`` in
+``heactv.system.default_system.ESTIMATION``) and the moving-average windows were tuned with
+:func:`tune` on :data:`TUNING_SEEDS` (1000-1009) only; the evaluation uses seeds
+``seed_base + 0 .. N-1`` (default 0 .. N-1), which may not overlap the tuning seeds.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from .errors import UsageError
+
+__all__ = ["TUNING_SEEDS", "T_SKIP", "MA_WINDOW_SLIP_S", "MA_WINDOW_Z_S", "make_params", "run_one",
+           "run_all", "evaluate", "nees_band", "moving_average", "replay_estimator", "tune", "register"]
+
+#: seeds used to tune q_slip, q_z and the moving-average windows (never used for evaluation)
+TUNING_SEEDS: tuple[int, ...] = tuple(range(1000, 1010))
+#: start of the error statistics [s] (filter convergence left out)
+T_SKIP = 1.0
+#: trailing moving-average windows, tuned by :func:`tune` on TUNING_SEEDS
+MA_WINDOW_SLIP_S = 0.3
+MA_WINDOW_Z_S = 0.5
+#: slip errors count only where the true speed is >= this [m/s] (= ESTIMATOR_RMSE_V_MIN)
+V_EVAL_MIN = 1.0
+#: latency of the sensor chain in communication steps: a sensor sample taken at t_k sees the
+#: truth of t_k - h (docs/estimation.md, Timing) and reaches the estimator at t_k + h, so the
+#: estimate at t describes the plant at t - 2h.  The "lag_aligned" statistics compare the
+#: estimate with the truth of 2 steps earlier (the filter's own error without the latency).
+LAG_STEPS = 2
+#: NEES states: (estimator column, truth column)
+NEES_STATES = (("v_hat", "vehicle.v"), ("slip_hat", "vehicle.slip"), ("z_hat", "vehicle.z"))
+
+
+# ----------------------------------------------------------------------------------------
+# one run
+# ----------------------------------------------------------------------------------------
+def make_params(runs: int, *, filter_type: str = "ekf", distance_m: float | None = None,
+                seed_base: int = 0, estimation: Mapping[str, Any] | None = None,
+                allow_tuning_seeds: bool = False) -> list[dict[str, Any]]:
+    """The Monte Carlo runs as parameter dicts (seeds ``seed_base .. seed_base + runs - 1``)."""
+    if runs < 1:
+        raise UsageError(f"--runs must be >= 1, got {runs}")
+    if filter_type not in ("ekf", "ukf"):
+        raise UsageError(f"--filter must be ekf or ukf, got {filter_type!r}")
+    seeds = list(range(seed_base, seed_base + runs))
+    if not allow_tuning_seeds and set(seeds) & set(TUNING_SEEDS):
+        raise UsageError(f"evaluation seeds {seeds[0]}..{seeds[-1]} overlap the tuning seeds "
+                         f"{TUNING_SEEDS[0]}..{TUNING_SEEDS[-1]}: choose another --seed-base")
+    return [{"seed": s, "filter_type": 0 if filter_type == "ekf" else 1, "distance_m": distance_m,
+             "estimation": dict(estimation or {})} for s in seeds]
+
+
+def moving_average(t: np.ndarray, y: np.ndarray, window_s: float) -> np.ndarray:
+    """Causal trailing mean of ``y`` over the samples in ``(t - window_s, t]`` (uniform ``t``)."""
+    y = np.asarray(y, dtype=float)
+    if len(y) < 2 or window_s <= 0:
+        return y.copy()
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round(window_s / dt)))
+    c = np.concatenate(([0.0], np.cumsum(y)))
+    out = np.empty_like(y)
+    idx = np.arange(len(y))
+    lo = np.maximum(idx + 1 - n, 0)
+    out[:] = (c[idx + 1] - c[lo]) / (idx + 1 - lo)
+    return out
+
+
+def _rmse(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(e)))) if len(e) else math.nan
+
+
+def raw_values(cols: Mapping[str, np.ndarray], r_sprocket: float, v_eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """(raw slip, raw sinkage) from the held sensor outputs."""
+    vt = r_sprocket * np.asarray(cols["sensors.omega_sprocket_meas"], dtype=float)
+    vm = np.asarray(cols["sensors.v_meas"], dtype=float)
+    # slip i = (r omega_m - v_m) / max(|r omega_m|, |v_m|, v_eps)  (= 1 - v_m/(r omega_m) when driving)
+    slip = (vt - vm) / np.maximum(np.maximum(np.abs(vt), np.abs(vm)), v_eps)
+    return slip, np.asarray(cols["sensors.z_meas"], dtype=float)
+
+
+class _LoggingEstimator:
+    """Wraps an Estimator: records the full P after every estimator instant and each NIS."""
+
+    def __init__(self, params):
+        from heactv.components.estimator import Estimator
+
+        outer = self
+
+        class _E(Estimator):
+            def _update(self, m, z_m):
+                nis = super()._update(m, z_m)
+                outer.nis.append((m, nis))
+                return nis
+
+        self.model = _E(params)
+        self.nis: list[tuple[str, float]] = []
+
+
+def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, Any]) -> dict[str, Any]:
+    """Re-run the estimator component on the recorded sensor outputs exactly as the FMU ran.
+
+    Returns ``{"x": (n, 13) outputs, "P": (n, 5, 5), "nis": {m: array}}`` at the recorded
+    times (row k: after the step ending at time[k]; row 0: the initial state).
+    """
+    from heactv.components.estimator import Estimator, EstimatorParams
+    names = [s.name for s in Estimator.inputs]
+    t = np.asarray(cols["time"], dtype=float)
+    U = np.column_stack([np.asarray(cols[f"sensors.{n}"], dtype=float) for n in names])
+    le = _LoggingEstimator(EstimatorParams(**dict(est_params)))
+    m = le.model
+    x = m.initial_state()
+    n = len(t)
+    X = np.zeros((n, 13))
+    P = np.zeros((n, 5, 5))
+    X[0] = m.outputs_of(t[0], x, U[0])
+    P[0] = m.filter.P
+    for k in range(n - 1):
+        # the FMU's step [t_k, t_k+1] with the inputs set at t_k (Jacobi).  The estimator has no
+        # continuous state (derivatives 0) and acts only at its instants, which fall on the last
+        # sub-step of a step: update_discrete at t_k + n_sub dt, the time advance() would pass
+        h = t[k + 1] - t[k]
+        nsub = max(1, math.ceil(h / m.max_step - 1e-9))
+        for j in range(nsub):
+            x = m.update_discrete(t[k] + (j + 1) * (h / nsub), x, U[k])
+        X[k + 1] = m.outputs_of(t[k + 1], x, U[k])
+        P[k + 1] = m.filter.P
+    nis: dict[str, list[float]] = {"v": [], "omega": [], "z": []}
+    for name, val in le.nis:
+        nis[name].append(val)
+    return {"x": X, "P": P, "nis": {k: np.asarray(v) for k, v in nis.items()}}
+
+
+def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
+    """One closed-loop co-simulation with the sensor seed ``params["seed"]``; errors and
+    consistency statistics.  Deterministic for given params."""
+    from heactv.components.vehicle import VehicleParams
+    from .default_system import SCENARIO, estimation_parameters, run_default
+    scen = copy.deepcopy(dict(SCENARIO))
+    est = {**scen["estimation"], **dict(params.get("estimation") or {})}
+    est["seed"] = int(params["seed"])
+    est["filter_type"] = int(params.get("filter_type", 0))
+    scen["estimation"] = est
+    if params.get("distance_m") is not None:
+        scen["distance_m"] = float(params["distance_m"])
+    res, summary = run_default(scenario=scen, estimation=True, progress=None)
+    if res.status not in ("completed", "stopped"):
+        raise UsageError(f"run with seed {params['seed']}: {res.status} ({res.reason})")
+    cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
+    t = cols["time"]
+    vp = VehicleParams()
+    ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket})["estimator"]
+    rep = replay_estimator(cols, ep)
+    # the replay must reproduce the FMU's outputs (same code, same inputs)
+    for j, nm in enumerate(("v_hat", "slip_hat", "z_hat")):
+        d = float(np.max(np.abs(rep["x"][:, j] - cols[f"estimator.{nm}"])))
+        if not d <= 1e-9:
+            raise UsageError(f"estimator replay differs from the FMU run by {d:g} in {nm}")
+    sel = t >= t[0] + T_SKIP
+    sels = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
+    raw_slip, raw_z = raw_values(cols, vp.r_sprocket, vp.v_eps)
+    ma_slip = moving_average(t, raw_slip, float(params.get("ma_window_slip_s", MA_WINDOW_SLIP_S)))
+    ma_z = moving_average(t, raw_z, float(params.get("ma_window_z_s", MA_WINDOW_Z_S)))
+    slip, z = cols["vehicle.slip"], cols["vehicle.z"]
+    # NEES on (v, slip, z): e^T P_sub^-1 e
+    e = np.column_stack([cols[f"estimator.{a}"] - cols[b] for a, b in NEES_STATES])
+    Psub = rep["P"][:, :3, :3]
+    nees = np.einsum("ki,ki->k", e, np.linalg.solve(Psub, e[:, :, None])[:, :, 0])
+    L = LAG_STEPS
+    ea = e.copy()
+    ea[L:] = np.column_stack([cols[f"estimator.{a}"][L:] - cols[b][:-L] for a, b in NEES_STATES])
+    nees_lag = np.einsum("ki,ki->k", ea, np.linalg.solve(Psub, ea[:, :, None])[:, :, 0])
+    return {
+        "seed": int(params["seed"]),
+        "filter_type": est["filter_type"],
+        "time": t[sel],
+        "slip": slip[sel], "slip_hat": cols["estimator.slip_hat"][sel], "slip_std": cols["estimator.slip_std"][sel],
+        "z": z[sel], "z_hat": cols["estimator.z_hat"][sel], "z_std": cols["estimator.z_std"][sel],
+        "raw_slip": raw_slip[sel], "raw_z": raw_z[sel],
+        "nees": nees[sel],
+        "nees_lag_aligned": nees_lag[sel],
+        "slip_rmse_pp_lag_aligned": 100.0 * _rmse(ea[:, 1][sels]),
+        "sinkage_rmse_mm_lag_aligned": 1000.0 * _rmse(ea[:, 2][sel]),
+        "nis": {k: v for k, v in rep["nis"].items()},
+        "slip_rmse_pp": 100.0 * _rmse(cols["estimator.slip_hat"][sels] - slip[sels]),
+        "sinkage_rmse_mm": 1000.0 * _rmse(cols["estimator.z_hat"][sel] - z[sel]),
+        "raw_slip_rmse_pp": 100.0 * _rmse(raw_slip[sels] - slip[sels]),
+        "raw_sinkage_rmse_mm": 1000.0 * _rmse(raw_z[sel] - z[sel]),
+        "moving_average_slip_rmse_pp": 100.0 * _rmse(ma_slip[sels] - slip[sels]),
+        "moving_average_sinkage_rmse_mm": 1000.0 * _rmse(ma_z[sel] - z[sel]),
+        "distance_m": summary["distance_m"],
+        "duration_s": summary["duration_s"],
+        "max_sinkage_m": summary["max_sinkage_m"],
+        "cols": cols if params.get("keep_columns") else None,
+    }
+
+
+def run_all(param_list: Sequence[Mapping[str, Any]], workers: int = 1) -> list[dict[str, Any]]:
+    """``run_one`` over the list: serially for ``workers <= 1``, else through
+    :func:`heactv.system.sweep.run_tasks` (dask worker processes)."""
+    if workers <= 1:
+        return [run_one(p) for p in param_list]
+    from .sweep import run_tasks
+    return list(run_tasks(run_one, list(param_list), workers=workers))
+
+
+# ----------------------------------------------------------------------------------------
+# statistics
+# ----------------------------------------------------------------------------------------
+def nees_band(n_runs: int, dof: int, p: float = 0.95) -> tuple[float, float]:
+    """Two-sided ``p`` band of the N-run average of chi-square(dof) values."""
+    from scipy.stats import chi2
+    a = (1.0 - p) / 2.0
+    lo, hi = chi2.ppf([a, 1.0 - a], n_runs * dof) / n_runs
+    return float(lo), float(hi)
+
+
+def evaluate(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Averages over the runs; NEES/NIS against their N-run bands."""
+    N = len(results)
+    keys = ("slip_rmse_pp", "sinkage_rmse_mm", "raw_slip_rmse_pp", "raw_sinkage_rmse_mm",
+            "moving_average_slip_rmse_pp", "moving_average_sinkage_rmse_mm",
+            "slip_rmse_pp_lag_aligned", "sinkage_rmse_mm_lag_aligned")
+    out: dict[str, Any] = {"runs": N, "seeds": [int(r["seed"]) for r in results],
+                           "tuning_seeds": list(TUNING_SEEDS), "t_skip_s": T_SKIP,
+                           "slip_v_min_mps": V_EVAL_MIN,
+                           "filter": "ekf" if results[0]["filter_type"] == 0 else "ukf"}
+    for k in keys:
+        # RMSE over all runs' samples pooled (root of the mean of the per-run mean squares)
+        out[k] = float(np.sqrt(np.mean([r[k] ** 2 for r in results])))
+    n = min(len(r["nees"]) for r in results)
+    nees_avg = np.mean([r["nees"][:n] for r in results], axis=0)  # N-run average at each instant
+    lo, hi = nees_band(N, len(NEES_STATES))
+    out["nees_dof"] = len(NEES_STATES)
+    out["nees_mean"] = float(np.mean(nees_avg))
+    out["nees_band"] = [lo, hi]
+    out["nees_fraction_in_band"] = float(np.mean((nees_avg >= lo) & (nees_avg <= hi)))
+    out["nees_median"] = float(np.median(nees_avg))
+    nees_lag = np.mean([r["nees_lag_aligned"][:n] for r in results], axis=0)
+    out["nees_mean_lag_aligned"] = float(np.mean(nees_lag))
+    out["nees_fraction_in_band_lag_aligned"] = float(np.mean((nees_lag >= lo) & (nees_lag <= hi)))
+    tt = results[0]["time"][:n]
+    late = tt >= 5.0
+    out["nees_mean_t_ge_5s"] = float(np.mean(nees_avg[late])) if np.any(late) else None
+    nis_all, nis_by = [], {}
+    for m in ("v", "omega", "z"):
+        nm = min(len(r["nis"][m]) for r in results)
+        avg = np.mean([r["nis"][m][:nm] for r in results], axis=0) if nm else np.array([])
+        nis_by[m] = float(np.mean(avg)) if nm else None
+        nis_all.append(avg)
+    allv = np.concatenate(nis_all)
+    lo1, hi1 = nees_band(N, 1)
+    out["nis_mean"] = float(np.mean(allv))
+    out["nis_band"] = [lo1, hi1]
+    out["nis_mean_by_measurement"] = nis_by
+    out["nis_fraction_in_band"] = float(np.mean((allv >= lo1) & (allv <= hi1)))
+    out["ma_window_slip_s"] = MA_WINDOW_SLIP_S
+    out["ma_window_z_s"] = MA_WINDOW_Z_S
+    out["per_run"] = [{k: r[k] for k in ("seed",) + keys + ("distance_m", "duration_s")} for r in results]
+    return out
+
+
+def figures(results: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out_dir.mkdir(parents=True, exist_ok=True)
+    r = results[0]
+    t = r["time"]
+    paths = []
+    for key, scale, unit, raw in (("slip", 100.0, "slip [%]", "raw_slip"), ("z", 1000.0, "sinkage z [mm]", "raw_z")):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(t, scale * r[raw], ".", ms=1.5, color="0.7", label="raw sensor value")
+        est, sd = scale * r[f"{key}_hat"], scale * r[f"{key}_std"]
+        ax.fill_between(t, est - 2 * sd, est + 2 * sd, color="C0", alpha=0.3, label="estimate +- 2 sigma")
+        ax.plot(t, est, color="C0", lw=1.0, label="estimate")
+        ax.plot(t, scale * r[key], color="k", lw=1.0, label="truth")
+        lo, hi = np.percentile(scale * r[key], [0.5, 99.5])
+        pad = max(hi - lo, 1e-6)
+        ax.set_ylim(lo - 0.6 * pad, hi + 0.6 * pad)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(unit)
+        ax.set_title(f"{'slip' if key == 'slip' else 'sinkage'}: seed {r['seed']}")
+        ax.legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        p = out_dir / f"estimator_{'slip' if key == 'slip' else 'sinkage'}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+# ----------------------------------------------------------------------------------------
+# tuning (tuning seeds only)
+# ----------------------------------------------------------------------------------------
+Q_SLIP_GRID = (1e-1, 1.0, 10.0)
+Q_Z_GRID = (1e-5, 1e-4, 1e-3, 1e-2)
+MA_GRID_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
+
+
+def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None, workers: int = 1,
+         filter_type: str = "ekf") -> dict[str, Any]:
+    """Choose q_slip, q_z and the moving-average windows on ``seeds``.
+
+    The closed-loop runs use the current defaults; the filter candidates are evaluated by
+    off-line replay on the recorded sensor outputs (the closed-loop effect of a different
+    estimate on the plant is neglected while tuning).  Criterion: the pooled RMSE of slip
+    (for q_slip) and sinkage (for q_z); q_slip and q_z are chosen on a grid
+    (Q_SLIP_GRID x Q_Z_GRID).
+    """
+    from heactv.components.vehicle import VehicleParams
+    from .default_system import SCENARIO, estimation_parameters
+    plist = [dict(p, keep_columns=True) for p in make_params(len(seeds), filter_type=filter_type,
+                                                            distance_m=distance_m, seed_base=seeds[0],
+                                                            allow_tuning_seeds=True)]
+    for p, s in zip(plist, seeds):
+        p["seed"] = s
+    res = run_all(plist, workers)
+    vp = VehicleParams()
+    base = estimation_parameters(SCENARIO, {"r_sprocket": vp.r_sprocket})["estimator"]
+    base["filter_type"] = 0 if filter_type == "ekf" else 1
+    grid: dict[tuple[float, float], list[tuple[float, float]]] = {}
+    for r in res:
+        cols = r["cols"]
+        t = cols["time"]
+        sel = t >= t[0] + T_SKIP
+        for qs in Q_SLIP_GRID:
+            for qz in Q_Z_GRID:
+                rep = replay_estimator(cols, {**base, "q_slip": qs, "q_z": qz})
+                sels = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
+                es = rep["x"][sels, 1] - cols["vehicle.slip"][sels]
+                ez = rep["x"][sel, 2] - cols["vehicle.z"][sel]
+                grid.setdefault((qs, qz), []).append((float(np.mean(es ** 2)), float(np.mean(ez ** 2))))
+    table = {k: (100 * math.sqrt(np.mean([a for a, _ in v])), 1000 * math.sqrt(np.mean([b for _, b in v])))
+             for k, v in grid.items()}
+    best_qs = min(Q_SLIP_GRID, key=lambda qs: np.mean([table[(qs, qz)][0] for qz in Q_Z_GRID]))
+    best_qz = min(Q_Z_GRID, key=lambda qz: table[(best_qs, qz)][1])
+    ma = {}
+    for key, rawi, truth in (("slip", 0, "vehicle.slip"), ("z", 1, "vehicle.z")):
+        scores = {}
+        for w in MA_GRID_S:
+            sq = []
+            for r in res:
+                cols = r["cols"]
+                t = cols["time"]
+                sel = t >= t[0] + T_SKIP
+                raw = raw_values(cols, vp.r_sprocket, vp.v_eps)[rawi]
+                if key == "slip":
+                    sel = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
+                sq.append(np.mean((moving_average(t, raw, w)[sel] - cols[truth][sel]) ** 2))
+            scores[w] = math.sqrt(float(np.mean(sq)))
+        ma[key] = {"best_s": min(scores, key=scores.get), "rmse": scores}
+    return {"seeds": list(seeds), "q_slip": best_qs, "q_z": best_qz,
+            "grid_slip_pp_sinkage_mm": {f"{qs:g},{qz:g}": v for (qs, qz), v in table.items()},
+            "ma_window_slip_s": ma["slip"]["best_s"], "ma_window_z_s": ma["z"]["best_s"],
+            "ma_scores": {k: {f"{w:g}": s for w, s in v["rmse"].items()} for k, v in ma.items()}}
+
+
+# ----------------------------------------------------------------------------------------
+# CLI
+# ----------------------------------------------------------------------------------------
+def _fmt_table(ev: Mapping[str, Any]) -> str:
+    rows = [("", "filter", "raw", f"moving average"),
+            ("slip RMSE [pp]", ev["slip_rmse_pp"], ev["raw_slip_rmse_pp"], ev["moving_average_slip_rmse_pp"]),
+            ("sinkage RMSE [mm]", ev["sinkage_rmse_mm"], ev["raw_sinkage_rmse_mm"],
+             ev["moving_average_sinkage_rmse_mm"])]
+    lines = [f"{rows[0][0]:<18}{rows[0][1]:>10}{rows[0][2]:>10}{rows[0][3]:>16}"]
+    for r in rows[1:]:
+        lines.append(f"{r[0]:<18}{r[1]:>10.3f}{r[2]:>10.3f}{r[3]:>16.3f}")
+    lines.append(f"lag-aligned (truth {LAG_STEPS} steps earlier): slip {ev['slip_rmse_pp_lag_aligned']:.3f} pp, "
+                 f"sinkage {ev['sinkage_rmse_mm_lag_aligned']:.3f} mm")
+    lines.append(f"mean NEES ({ev['nees_dof']} dof) {ev['nees_mean']:.3f}  band [{ev['nees_band'][0]:.3f}, "
+                 f"{ev['nees_band'][1]:.3f}]  fraction of instants in band {ev['nees_fraction_in_band']:.2f}  "
+                 f"median {ev['nees_median']:.3f}  t >= 5 s {ev['nees_mean_t_ge_5s']}  lag-aligned mean "
+                 f"{ev['nees_mean_lag_aligned']:.3f} (in band {ev['nees_fraction_in_band_lag_aligned']:.2f})")
+    lines.append(f"mean NIS (1 dof)   {ev['nis_mean']:.3f}  band [{ev['nis_band'][0]:.3f}, "
+                 f"{ev['nis_band'][1]:.3f}]  by measurement "
+                 + ", ".join(f"{k} {v:.3f}" for k, v in ev["nis_mean_by_measurement"].items() if v is not None))
+    return "\n".join(lines)
+
+
+def cmd_evaluate_estimator(args) -> int:
+    if args.tune:
+        tr = tune(distance_m=args.distance, workers=args.workers, filter_type=args.filter)
+        text = json.dumps(tr, indent=2)
+        if args.json:
+            Path(args.json).write_text(text + "\n")
+        print(text)
+        return 0
+    plist = make_params(args.runs, filter_type=args.filter, distance_m=args.distance, seed_base=args.seed_base)
+    results = run_all(plist, args.workers)
+    ev = evaluate(results)
+    ev["runner"] = "heactv.system.sweep.run_tasks" if args.workers > 1 else "serial"
+    ev["distance_m"] = args.distance
+    if args.out:
+        ev["figures"] = [p.name for p in figures(results, Path(args.out))]
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(ev, indent=2) + "\n")
+    print(_fmt_table(ev))
+    return 0
+
+
+def register(subparsers) -> dict[str, Callable[[Any], int]]:
+    p = subparsers.add_parser(
+        "evaluate-estimator",
+        help="Monte Carlo evaluation of the estimator (slip/sinkage RMSE, NEES, NIS)",
+        description="N closed-loop co-simulations of the default scenario with sensor seeds "
+                    "seed_base..seed_base+N-1 (the tuning seeds 1000-1009 are refused); filter vs raw "
+                    "vs moving-average RMSE, NEES/NIS against their 95 %% chi-square bands.")
+    p.add_argument("--runs", type=int, default=20, help="number of Monte Carlo runs (default 20)")
+    p.add_argument("--filter", choices=("ekf", "ukf"), default="ekf")
+    p.add_argument("--out", metavar="DIR", help="write the figures (PNG) here")
+    p.add_argument("--json", metavar="FILE", help="write the evaluation as JSON")
+    p.add_argument("--distance", type=float, default=None, metavar="M",
+                   help="distance of each run [m] (default: the scenario's 50 m)")
+    p.add_argument("--seed-base", type=int, default=0, metavar="K", help="first evaluation seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="parallel workers (heactv.system.sweep if present)")
+    p.add_argument("--tune", action="store_true",
+                   help="instead: tune q_slip, q_z and the moving-average windows on the tuning seeds")
+    return {"evaluate-estimator": cmd_evaluate_estimator}
