@@ -238,10 +238,22 @@ def _run_system(system, args, out: Path | None, progress: bool, record=None):
     if step is None:
         raise UsageError("no step size: give --step (the system does not define one)")
     stop = args.stop_time
-    m = Master(system, step=step, stop_time=stop, algorithm=args.algorithm, out=out,
+    algorithm = args.algorithm or system.metadata.get("algorithm", "jacobi")
+    iterate = bool(getattr(args, "iterate_loops", False) or system.metadata.get("iterate_loops", False))
+    if algorithm == "adaptive":  # error-controlled step (heactv.system.adaptive)
+        from .adaptive import AdaptiveMaster
+        if args.tolerance is None:
+            raise UsageError("--algorithm adaptive needs --tolerance TOL")
+        return AdaptiveMaster(system, tolerance=args.tolerance, h0=step,
+                              h_min=args.h_min if args.h_min is not None else min(step, 2e-4),
+                              h_max=args.h_max if args.h_max is not None else max(step, 0.1),
+                              stop_time=stop, out=out, record=record,
+                              stop_condition=system.metadata.get("stop_condition"),
+                              iterate_loops=iterate,
+                              progress=_Progress() if progress else None)
+    m = Master(system, step=step, stop_time=stop, algorithm=algorithm, out=out,
                record=record, stop_condition=system.metadata.get("stop_condition"),
-               iterate_loops=bool(system.metadata.get("iterate_loops", False)),
-               progress=_Progress() if progress else None)
+               iterate_loops=iterate, progress=_Progress() if progress else None)
     return m
 
 
@@ -485,7 +497,13 @@ def build_parser() -> argparse.ArgumentParser:
     def run_opts(r, with_out=True):
         r.add_argument("--stop-time", type=float, dest="stop_time")
         r.add_argument("--step", type=float)
-        r.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], default="jacobi")
+        r.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "adaptive"], default=None,
+                       help="default: the system's own (the default scenario: gauss-seidel), else jacobi")
+        r.add_argument("--iterate-loops", action="store_true", dest="iterate_loops",
+                       help="iterate algebraic loops (fixed point on FMU state) instead of refusing them")
+        r.add_argument("--tolerance", type=float, help="adaptive: rtol = atol of the step-doubling error test")
+        r.add_argument("--h-min", type=float, dest="h_min", help="adaptive: smallest step (default min(step, 0.2 ms))")
+        r.add_argument("--h-max", type=float, dest="h_max", help="adaptive: largest step (default max(step, 0.1 s))")
         if with_out:
             r.add_argument("--out", default="results.csv", help="result CSV (default results.csv)")
 
@@ -561,7 +579,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.command:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    for name in ("step", "stop_time"):
+    for name in ("step", "stop_time", "tolerance", "h_min", "h_max"):
         v = getattr(args, name, None)
         if v is not None and not (math.isfinite(v) and v > 0):
             print(f"heactv: error: --{name.replace('_', '-')} must be > 0, got {v!r}", file=sys.stderr)

@@ -1,0 +1,281 @@
+"""Error-controlled variable communication step (step doubling with rollback).
+
+:class:`AdaptiveMaster` is a :class:`~heactv.system.master.Master` whose stepping loop
+(:meth:`Master._run_loop`) is replaced; setup, initialization, exchange in feedthrough
+order, loop iteration, observers and failure handling are the Master's.
+
+One macro-step from ``t`` with ``H`` (Jacobi), every FMU able to get/set its state::
+
+    save the FMU states at t (fmi2GetFMUstate)
+    step all with H, exchange at t+H        -> coupling outputs y_H
+    restore the states, set the inputs at t (no getReal after setFMUstate before a doStep)
+    step all with H/2, exchange at t+H/2, step all with H/2, exchange at t+H  -> y_H/2
+    err = max_i |y_H,i - y_H/2,i| / (atol + rtol |y_H/2,i|)   over the connected outputs
+    err <= 1: accept (the FMUs are at t+H with the two half steps)
+    err  > 1: reject: restore the states at t (and the exchanged values), shrink H, retry
+
+The coupling error of a zero-order-hold Jacobi step is first order (local error
+``O(H^2)``), so ``|y_H - y_H/2|`` estimates the local error of the accepted (half-step)
+solution and the controller is ``H_new = H * clip(safety * err^(-1/(order+1)), shrink,
+grow)`` with ``order = 1``, kept in ``[h_min, h_max]``.  A ``doStep`` that returns
+``fmi2Discard`` (our FMUs leave their state unchanged then) also rolls back and retries
+with ``H * discard_shrink``; a Discard at ``h_min`` fails the run.  An error above the
+tolerance at ``h_min`` is accepted (counted in ``result.adaptive["forced"]``, warned).
+
+Communication points are accumulated (``t += H``); the last step ends exactly at the
+stop time.  Multi-rate stepping and Gauss-Seidel are not combined with it.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from typing import Any, Sequence
+
+from .description import System, split_name
+from .errors import SimulationError, SystemDescriptionError, UsageError
+from .fmu import STATUS_NAMES
+from .master import Master, StopCondition
+from .results import RunResult
+
+__all__ = ["AdaptiveMaster", "run_adaptive"]
+
+DISCARD = 2
+
+
+class AdaptiveMaster(Master):
+    """Variable-step Jacobi master with a step-doubling error estimate (see module doc).
+
+    Parameters (besides Master's ``stop_time``, ``start_time``, ``record``, ``out``,
+    ``stop_condition``, ``progress``, ``iterate_loops``, ...)
+    ----------
+    tolerance : float
+        ``rtol`` and ``atol`` of the mixed test (unless given separately).
+    h_min, h_max, h0 : float
+        Smallest, largest and first communication step [s].
+    safety, grow, shrink : float
+        Controller safety factor and limits of the step ratio per step.
+    discard_shrink : float
+        Step ratio after an ``fmi2Discard``.
+    order : int
+        Order of the coupling error (1 for zero-order hold): exponent ``1/(order+1)``.
+    variables : list of str, optional
+        The ``component.variable`` outputs the error is measured on (default: every
+        connected output).
+    """
+
+    def __init__(self, system: System, *, tolerance: float, h_min: float, h_max: float, h0: float | None = None,
+                 rtol: float | None = None, atol: float | None = None, safety: float = 0.9,
+                 grow: float = 2.0, shrink: float = 0.2, discard_shrink: float = 0.5, order: int = 1,
+                 variables: Sequence[str] | None = None, stop_time: float | None = None,
+                 start_time: float | None = None, loop_tolerance: float = 1e-10, **kwargs: Any):
+        for name in ("step", "algorithm", "rates"):
+            if name in kwargs:
+                raise UsageError(f"the adaptive master chooses its own step: {name!r} is not an option")
+        start = float(start_time if start_time is not None else system.start_time)
+        stop = float(stop_time if stop_time is not None else system.stop_time)
+        slow = [n for n, c in system.components.items() if c.rate != 1]
+        if slow:
+            raise UsageError(f"the adaptive master does not do multi-rate stepping: components "
+                             f"{', '.join(slow)} have rate != 1")
+        if not (math.isfinite(stop) and stop > start):
+            raise UsageError(f"stop time {stop!r} must be greater than start time {start!r}")
+        if kwargs.get("iterate_loops") is None:
+            kwargs["iterate_loops"] = bool(system.metadata.get("iterate_loops", False))
+        # one "base step" over the whole run: Master's fixed-step checks then always hold
+        super().__init__(system, step=stop - start, stop_time=stop, start_time=start, algorithm="jacobi",
+                         tolerance=loop_tolerance, **kwargs)
+        vals = dict(tolerance=tolerance, h_min=h_min, h_max=h_max)
+        for k, v in vals.items():
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise UsageError(f"{k} must be a finite number > 0, got {v!r}")
+        if h_min > h_max:
+            raise UsageError(f"h_min {h_min!r} must not exceed h_max {h_max!r}")
+        h0 = h_max if h0 is None else h0
+        if not (h_min <= h0 <= h_max):
+            raise UsageError(f"h0 {h0!r} must lie in [h_min, h_max] = [{h_min!r}, {h_max!r}]")
+        if not (0 < safety <= 1 and grow >= 1 and 0 < shrink <= 1 and 0 < discard_shrink < 1):
+            raise UsageError("need 0 < safety <= 1, grow >= 1, 0 < shrink <= 1, 0 < discard_shrink < 1")
+        self.rtol = float(tolerance if rtol is None else rtol)
+        self.atol = float(tolerance if atol is None else atol)
+        self.h_min, self.h_max, self.h0 = float(h_min), float(h_max), float(h0)
+        self.safety, self.grow, self.shrink = float(safety), float(grow), float(shrink)
+        self.discard_shrink = float(discard_shrink)
+        self.exponent = 1.0 / (int(order) + 1)
+        self.error_variables = list(variables) if variables is not None else None
+        #: accepted steps: (t_start, h, err); rejected attempts: (t_start, h, err or "discard")
+        self.history: list[tuple[float, float, float]] = []
+        self.rejections: list[tuple[float, float, Any]] = []
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _prepare(self) -> None:
+        super()._prepare()
+        cannot = [n for n in self.names if not self.fmus[n].capabilities.get("canGetAndSetFMUstate")]
+        if cannot:
+            raise SystemDescriptionError(f"the adaptive master needs FMUs that can get and set their state "
+                                         f"(canGetAndSetFMUstate): {', '.join(cannot)} cannot")
+        if self.error_variables is None:
+            keys = list(dict.fromkeys((c.src_component, c.src_variable) for c in self.system.connections))
+        else:
+            keys = [tuple(split_name(v, "error variable")) for v in self.error_variables]
+            for c, v in keys:
+                if c not in self.fmus or v not in self.fmus[c].variables \
+                        or self.fmus[c].variables[v].causality != "output":
+                    raise UsageError(f"error variable {c}.{v} is not an output of the system")
+        self.err_keys = [k for k in keys if self.fmus[k[0]].variables[k[1]].type == "Real"]
+        if not self.err_keys:
+            raise UsageError("the adaptive master needs at least one Real coupling output to measure the error on")
+
+    def _try_step(self, name: str, t: float, h: float) -> bool:
+        """doStep; False on fmi2Discard, SimulationError on Error/Fatal."""
+        inst = self.instances[name]
+        t0 = _time.perf_counter()
+        st = inst.do_step(t, h)
+        self.result.dostep_time_s[name] += _time.perf_counter() - t0
+        self.result.dosteps[name] += 1
+        if st == DISCARD:
+            return False
+        if st > 1:
+            label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
+            raise SimulationError(f"FMU {name!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
+                                  component=name, time=t, detail=label, log=list(inst.log))
+        return True
+
+    def _step_all(self, t: float, h: float) -> bool:
+        """One Jacobi step of every FMU from the inputs set at ``t``, then the exchange at
+        ``t+h``; False if an FMU discarded the step."""
+        ok = True
+        for n in self.names:
+            if n not in self.loop_components and not self._try_step(n, t, h):
+                ok = False
+        if not ok:
+            return False
+        if self.loop_components:
+            try:
+                self._step_loops(self.loop_components, t, h)
+            except SimulationError as exc:
+                if exc.detail == "Discard":
+                    return False
+                raise
+        self._exchange(self.names, t + h)
+        return True
+
+    def _restore(self, states, published, inputs_now, t: float) -> None:
+        """Back to the saved point ``t``: FMU states, exchanged values, inputs at ``t``.
+        No output is read here (FMI 2: undefined after setFMUstate until a doStep)."""
+        for n, s in states.items():
+            self.instances[n].set_state(s)
+        self.published = dict(published)
+        self.inputs_now = dict(inputs_now)
+        for key, val in inputs_now.items():
+            self.acc[key].set(val, t)
+
+    def _error(self, big: dict, small: dict) -> float:
+        err = 0.0
+        for k in self.err_keys:
+            a, b = big[k], small[k]
+            e = abs(a - b) / (self.atol + self.rtol * abs(b))
+            if not math.isfinite(e):
+                return math.inf
+            if e > err:
+                err = e
+        return err
+
+    def _attempt(self, t: float, h: float, states) -> float | None:
+        """Error of the step (t, h) by step doubling; None on Discard.  On return the FMUs
+        are at ``t+h`` (two half steps) or, on Discard, back at ``t``."""
+        published, inputs_now = dict(self.published), dict(self.inputs_now)
+        if not self._step_all(t, h):
+            self._restore(states, published, inputs_now, t)
+            return None
+        big = {k: self.published[k] for k in self.err_keys}
+        self._restore(states, published, inputs_now, t)
+        if not self._step_all(t, 0.5 * h) or not self._step_all(t + 0.5 * h, 0.5 * h):
+            self._restore(states, published, inputs_now, t)
+            return None
+        return self._error(big, {k: self.published[k] for k in self.err_keys})
+
+    # -- the loop ----------------------------------------------------------------------------
+    def _run_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
+        res = self.result
+        start, stop = self.start, self.stop
+        cond = self.stop_condition
+        ckey = tuple(split_name(cond.variable)) if isinstance(cond, StopCondition) else None
+        res.status = "running"
+        res.adaptive = {"accepted": 0, "rejected": 0, "discards": 0, "forced": 0,
+                        "history": self.history, "rejections": self.rejections}
+        t, h, k = start, self.h0, 0
+        eps = 1e-12 * max(1.0, abs(stop))
+        while True:
+            self._record(observers, t, rec_keys)
+            res.steps, res.end_time = k, t
+            if self.progress is not None:
+                self.progress(t, start, stop)
+            if t >= stop - eps:
+                res.status, res.reason = "completed", f"stop time {stop:g} s reached"
+                break
+            if cond is not None:
+                hit = cond(self._value(ckey)) if ckey is not None else cond(t, self._values_dict(rec_keys))
+                if hit:
+                    res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
+                    break
+            if self._interrupt:
+                res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+                break
+            states = {n: self.instances[n].get_state() for n in self.names}
+            saved = (dict(self.published), dict(self.inputs_now))
+            try:
+                while True:
+                    rest = stop - t
+                    h_try = min(h, rest)
+                    if rest - h_try < self.h_min and rest <= self.h_max:
+                        h_try = rest              # do not leave a sliver before the stop time
+                    err = self._attempt(t, h_try, states)
+                    if err is None:
+                        res.adaptive["discards"] += 1
+                        self.rejections.append((t, h_try, "discard"))
+                        if h_try <= self.h_min * (1 + 1e-9):
+                            raise SimulationError(f"an FMU discarded the step from t={t!r} s even at "
+                                                  f"h_min = {self.h_min!r} s", time=t, detail="Discard",
+                                                  log=[m for n in self.names for m in self.instances[n].log][-5:])
+                        h = max(self.h_min, h_try * self.discard_shrink)
+                        continue
+                    factor = self.grow if err == 0 else min(self.grow, max(self.shrink,
+                                                                           self.safety * err ** -self.exponent))
+                    if err <= 1.0 or h_try <= self.h_min * (1 + 1e-9):
+                        if err > 1.0:
+                            res.adaptive["forced"] += 1
+                            if res.adaptive["forced"] == 1:
+                                warnings.warn(f"adaptive step: error {err:.3g} x tolerance at h_min = "
+                                              f"{self.h_min:g} s (t={t:g} s) accepted", stacklevel=2)
+                        self.history.append((t, h_try, err))
+                        res.adaptive["accepted"] += 1
+                        t = stop if h_try == rest else t + h_try
+                        # the controller's proposal (a shortened last step does not limit it)
+                        h = min(self.h_max, max(self.h_min, max(h, h_try) * factor if h_try == rest else
+                                                h_try * factor))
+                        break
+                    res.adaptive["rejected"] += 1
+                    self.rejections.append((t, h_try, err))
+                    self._restore(states, *saved, t)       # rollback to t
+                    h = max(self.h_min, h_try * factor)
+            finally:
+                for n, s in states.items():
+                    try:
+                        self.instances[n].free_state(s)
+                    except Exception:  # pragma: no cover
+                        pass
+            k += 1
+
+
+def run_adaptive(system: System, *, tolerance: float, h_min: float, h_max: float, h0: float | None = None,
+                 stop_time: float | None = None, stop_condition: Any = None, record: Sequence[str] | None = None,
+                 out: Any = None, **kwargs: Any) -> RunResult:
+    """Run ``system`` with the error-controlled step (see the module doc).
+
+    ``result.steps`` counts the accepted macro-steps; ``result.adaptive`` holds
+    ``accepted``, ``rejected``, ``discards``, ``forced`` and the ``history`` of accepted
+    steps ``(t, h, err)``.  Other keyword arguments go to :class:`AdaptiveMaster`.
+    """
+    return AdaptiveMaster(system, tolerance=tolerance, h_min=h_min, h_max=h_max, h0=h0, stop_time=stop_time,
+                          stop_condition=stop_condition, record=record, out=out, **kwargs).run()

@@ -1,0 +1,321 @@
+"""``heactv bench [--json FILE] [--quick]``: speed as ratios measured in one process run.
+
+Figures (docs/performance.md has the definitions, the targets and the recorded numbers):
+
+* ``master_overhead_ratio``: time per macro-step of our master's stepping loop on the
+  plain default system divided by that of the bare FMI calls the step needs (each FMU's
+  fmi2SetReal of its connected inputs, fmi2DoStep, fmi2GetReal of its outputs, with
+  preallocated buffers, in a tight loop, same FMU instances kind, same step).  Target <= 1.25.
+* ``libcosim_speed_ratio``: libcosim's stepping time on the same .ssp and step divided by
+  ours.  libcosim runs in a child process (it unloads FMUs); both are timed around the
+  stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master._run_loop`).
+  Target >= 1.5.
+* ``realtime_factor``: simulated time / wall time of the default scenario (plain system)
+  at the default step (whole run: instantiate, initialize, step).  Target >= 50.  Also
+  with the quasi-static plenum FMU (``plenum_qs``) in place of the dynamic one.
+* ``cosim_vs_monolithic_ratio``: our co-simulation wall time / the monolithic reference's
+  (:class:`heactv.system.monolithic.MonolithicSystem`), same horizon and output step.
+* ``estimator_step_us``: one sample of the estimator filter (predict + the updates).
+* ``sweep_speedup_2_workers``: a 16-run sweep with 1 worker process vs 2 (wall time of
+  :func:`heactv.system.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
+  run_tasks starting its own cluster, worker start and FMU extraction included).  Target >= 1.7.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import UsageError
+from .master import Master
+
+__all__ = ["run_bench", "register", "machine_info", "KEYS"]
+
+KEYS = ("master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor", "cosim_vs_monolithic_ratio",
+        "estimator_step_us", "sweep_speedup_2_workers")
+TARGETS = {"master_overhead_ratio": ("<=", 1.25), "libcosim_speed_ratio": (">=", 1.5),
+           "realtime_factor": (">=", 50.0), "sweep_speedup_2_workers": (">=", 1.7)}
+
+
+def machine_info() -> dict[str, Any]:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    vers = {}
+    for mod in ("fmpy", "pythonfmu", "numpy", "scipy", "dask", "distributed", "pyarrow", "libcosimpy"):
+        try:
+            from importlib.metadata import version
+            vers[mod] = version(mod)
+        except Exception:  # noqa: BLE001
+            vers[mod] = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(), "versions": vers}
+
+
+def _plain_system():
+    from .default_system import default_system
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return default_system(estimation=False)
+        except TypeError:  # before the estimation option existed
+            return default_system()
+
+
+class _TimedMaster(Master):
+    """Our master with the stepping loop timed (setup and initialization excluded)."""
+    loop_time = 0.0
+
+    def _run_loop(self, observers, rec_keys):
+        t0 = time.perf_counter()
+        super()._run_loop(observers, rec_keys)
+        self.loop_time = time.perf_counter() - t0
+
+
+class _BareMaster(Master):
+    """Initialized exactly like our master, then the bare FMI floor instead of its loop:
+    per step and FMU one fmi2SetReal (connected inputs), fmi2DoStep, one fmi2GetReal
+    (all outputs), preallocated buffers, no transfer between the FMUs (inputs held)."""
+    loop_time = 0.0
+
+    def _run_loop(self, observers, rec_keys):
+        import ctypes
+        calls = []
+        for n in self.names:
+            inst = self.instances[n]
+            fmu = self.fmus[n]
+            ins = [v for v in fmu.inputs if (n, v.name) in self.src_of]
+            pin = inst.port([v.name for v in ins])
+            for i, v in enumerate(ins):
+                pin.values[i] = self.inputs_now[(n, v.name)]
+            pout = inst.port([v.name for v in fmu.outputs])
+            calls.append((inst.component, inst._setReal, inst._doStep, inst._getReal, pin, pout))
+        h, start, n_steps = self.h, self.start, self.n_steps
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            t = start + k * h
+            for comp, setr, dostep, getr, pin, pout in calls:
+                setr(comp, pin.vrs, pin.n, pin.values)
+                dostep(comp, t, h, 1)
+                getr(comp, pout.vrs, pout.n, pout.values)
+        self.loop_time = time.perf_counter() - t0
+        self.result.status, self.result.steps = "completed", n_steps
+
+
+class _UnbatchedMaster(_TimedMaster):
+    """The master before the batched exchange (one fmi2Get/SetReal per variable)."""
+
+    def _exchange_plan(self, due):
+        return None
+
+
+def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
+    ours, bare, unbatched = [], [], []
+    Master(system, step=step, stop_time=10 * step, keep_in_memory=False).run()   # warm-up (imports, caches)
+    for _ in range(repeats):   # alternate, keep the best of each (least disturbed)
+        m = _TimedMaster(system, step=step, stop_time=n * step, keep_in_memory=False)
+        m.run()
+        ours.append(m.loop_time / n)
+        b = _BareMaster(system, step=step, stop_time=n * step, keep_in_memory=False)
+        b.run()
+        bare.append(b.loop_time / n)
+        u = _UnbatchedMaster(system, step=step, stop_time=n * step, keep_in_memory=False)
+        u.run()
+        unbatched.append(u.loop_time / n)
+    rec = _TimedMaster(system, step=step, stop_time=n * step)   # with in-memory recording of every output
+    rec.run()
+    return {"master_overhead_ratio": min(ours) / min(bare), "ours_step_ms": min(ours) * 1e3,
+            "bare_step_ms": min(bare) * 1e3, "ours_recording_step_ms": rec.loop_time / n * 1e3,
+            "master_overhead_ratio_recording": (rec.loop_time / n) / min(bare),
+            "master_overhead_ratio_unbatched_exchange": min(unbatched) / min(bare),
+            "unbatched_step_ms": min(unbatched) * 1e3}
+
+
+_CHILD = r"""
+import sys, time, json
+from libcosimpy import _internal
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+log_output_level(CosimLogLevel.ERROR)
+ssp, step_ns, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+try:
+    ex = CosimExecution.from_ssp_file(ssp, step_size=step_ns)
+except AssertionError:
+    print("libcosim error:", _internal.get_last_error_message(), file=sys.stderr); sys.exit(3)
+ok = ex.step(1)          # first step (initialization happens here), not timed
+t0 = time.perf_counter()
+ok = ok and ex.step(n)
+dt = time.perf_counter() - t0
+if not ok:
+    print("libcosim step failed:", _internal.get_last_error_message(), file=sys.stderr); sys.exit(4)
+print(json.dumps({"loop_s": dt, "steps": n}))
+"""
+
+
+def bench_libcosim(system, step: float, n: int) -> dict[str, Any]:
+    from .ssp import export_ssp
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        return {"libcosim_speed_ratio": None, "libcosim_note": "libcosimpy not installed"}
+    with tempfile.TemporaryDirectory(prefix="heactv_bench_") as tmp:
+        ssp = export_ssp(system, Path(tmp) / "bench.ssp")
+        proc = subprocess.run([sys.executable, "-c", _CHILD, str(ssp), str(round(step * 1e9)), str(n)],
+                              capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        return {"libcosim_speed_ratio": None, "libcosim_note": proc.stderr.strip()[-500:]}
+    lc = json.loads(proc.stdout.strip().splitlines()[-1])
+    m = _TimedMaster(system, step=step, stop_time=(n + 1) * step, keep_in_memory=False,
+                     output_sampling="after-step")   # libcosim's semantics
+    m.run()
+    ours = m.loop_time / (n + 1)
+    theirs = lc["loop_s"] / n
+    return {"libcosim_speed_ratio": theirs / ours, "libcosim_step_ms": theirs * 1e3, "ours_after_step_ms": ours * 1e3}
+
+
+def bench_realtime(system, horizon: float) -> dict[str, Any]:
+    step = system.step or 0.01
+    m = Master(system, step=step, stop_time=horizon, keep_in_memory=False)
+    r = m.run()
+    out = {"realtime_factor": horizon / r.wall_time_s, "realtime_horizon_s": horizon,
+           "realtime_wall_s": r.wall_time_s,
+           "dostep_share": sum(r.dostep_time_s.values()) / r.wall_time_s,
+           "dostep_s_per_fmu": {k: round(v, 4) for k, v in r.dostep_time_s.items()}}
+    try:
+        from .default_system import ensure_fmus
+        qs = system.copy()
+        qs.components["plenum"].fmu = ensure_fmus(["plenum_qs"])["plenum_qs"]
+        # its F_lift depends directly on plate_gap_rate: an algebraic loop with the vehicle
+        r2 = Master(qs, step=step, stop_time=horizon, keep_in_memory=False, iterate_loops=True).run()
+        out["realtime_factor_quasi_static_plenum"] = horizon / r2.wall_time_s
+    except Exception as exc:  # noqa: BLE001 - optional figure
+        out["realtime_factor_quasi_static_plenum"] = None
+        out["quasi_static_note"] = " ".join(str(exc).split())[:300]
+    return out
+
+
+def bench_monolithic(system, horizon: float) -> dict[str, Any]:
+    import numpy as np
+    from .monolithic import MonolithicSystem
+    step = system.step or 0.01
+    r = Master(system, step=step, stop_time=horizon, keep_in_memory=False).run()
+    times = np.arange(0.0, horizon + 0.5 * step, step)
+    t0 = time.perf_counter()
+    from .accuracy import HOLDS
+    MonolithicSystem(system, holds=HOLDS).simulate(times)
+    mono = time.perf_counter() - t0
+    return {"cosim_vs_monolithic_ratio": r.wall_time_s / mono, "monolithic_wall_s": mono,
+            "cosim_wall_s": r.wall_time_s, "monolithic_horizon_s": horizon}
+
+
+def bench_estimator(n: int) -> dict[str, Any]:
+    import numpy as np
+    from ..components.estimator import Estimator
+    out = {}
+    for ftype, label in ((0, "ekf"), (1, "ukf")):
+        try:
+            est = Estimator(Estimator.params_class(filter_type=ftype))
+        except Exception:  # noqa: BLE001
+            if ftype:
+                continue
+            est = Estimator()
+        x = est.initial_state()
+        u = est.default_inputs().copy()
+        u[[1, 3, 5, 7]] = 1.0       # every measurement valid
+        T = 1.0 / est.params.rate
+        x = est.update_discrete(0.0, x, u)
+        t0 = time.perf_counter()
+        for k in range(1, n + 1):
+            x = est.update_discrete(k * T, x, u)
+        out[f"estimator_step_us_{label}"] = (time.perf_counter() - t0) / n * 1e6
+    out["estimator_step_us"] = out["estimator_step_us_ekf"]
+    return out
+
+
+def bench_sweep(n_runs: int, stop_time: float) -> dict[str, Any]:
+    """16 runs with 1 worker vs 2: cold (run_tasks starting its LocalCluster) and warm
+    (a started cluster whose workers have imported heactv and extracted the FMUs)."""
+    from .sweep import build_tasks, parse_spec, run_one, run_tasks
+    spec = parse_spec({"sweep": {"stop_time": stop_time, "step": 0.01, "stop_condition": "none"},
+                       "parameters": {"vehicle.W": {"grid": {"start": 3000.0, "stop": 4000.0, "num": n_runs}}},
+                       "outputs": {"summary": ["distance_m"]}}, "bench")
+    _, tasks = build_tasks(spec)
+    warm_tasks = [dict(t, stop_time=0.02) for t in tasks[:4]]
+
+    def check(res):
+        bad = [r for r in res if not isinstance(r, dict) or r["status"] == "failed"]
+        if bad:
+            raise UsageError(f"bench sweep: {len(bad)} runs failed: {bad[0]}")
+
+    cold, warm = {}, {}
+    for w in (1, 2):
+        t0 = time.perf_counter()
+        check(run_tasks(run_one, tasks, workers=w, progress=False))
+        cold[w] = time.perf_counter() - t0
+    from dask.distributed import LocalCluster
+    for w in (1, 2):
+        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=":0",
+                          silence_logs=40) as cluster:
+            check(run_tasks(run_one, warm_tasks, scheduler=cluster.scheduler_address, progress=False))
+            t0 = time.perf_counter()
+            check(run_tasks(run_one, tasks, scheduler=cluster.scheduler_address, progress=False))
+            warm[w] = time.perf_counter() - t0
+    return {"sweep_speedup_2_workers": warm[1] / warm[2], "sweep_speedup_2_workers_cold": cold[1] / cold[2],
+            "sweep_wall_1_worker_s": warm[1], "sweep_wall_2_workers_s": warm[2],
+            "sweep_wall_1_worker_cold_s": cold[1], "sweep_wall_2_workers_cold_s": cold[2],
+            "sweep_runs": n_runs, "sweep_run_stop_time_s": stop_time}
+
+
+def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    log = log or (lambda s: None)
+    system = _plain_system()
+    out: dict[str, Any] = {"quick": quick, "machine": machine_info(), "system": "default_system(estimation=False)",
+                           "step_s": system.step}
+    n = 30 if quick else 200
+    log("master overhead ...")
+    out.update(bench_overhead(system, system.step, n, 1 if quick else 3))
+    log("libcosim ...")
+    out.update(bench_libcosim(system, system.step, n))
+    log("real-time factor ...")
+    out.update(bench_realtime(system, 0.5 if quick else 5.0))
+    log("monolithic ...")
+    try:
+        out.update(bench_monolithic(system, 0.2 if quick else 0.5))
+    except Exception as exc:  # noqa: BLE001 - another engineer's module
+        out["cosim_vs_monolithic_ratio"] = None
+        out["monolithic_note"] = " ".join(str(exc).split())[:300]
+    log("estimator ...")
+    out.update(bench_estimator(50 if quick else 2000))
+    log("sweep ...")
+    out.update(bench_sweep(4 if quick else 16, 0.1 if quick else 2.0))
+    out["targets"] = {k: {"target": f"{op} {v:g}", "met": None if out.get(k) is None else
+                          (out[k] <= v if op == "<=" else out[k] >= v)} for k, (op, v) in TARGETS.items()}
+    return out
+
+
+def cmd_bench(args) -> int:
+    res = run_bench(args.quick, log=lambda s: print(f"bench: {s}", file=sys.stderr))
+    text = json.dumps(res, indent=2, default=str)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def register(subparsers) -> dict[str, Callable]:
+    p = subparsers.add_parser("bench", help="speed ratios: master vs FMI floor, vs libcosim, real time, sweep")
+    p.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    p.add_argument("--quick", action="store_true", help="short runs (a smoke test, not for the record)")
+    return {"bench": cmd_bench}

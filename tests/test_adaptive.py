@@ -1,0 +1,91 @@
+"""Error-controlled variable step (heactv.system.adaptive) on the coupled oscillators."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from heactv.system.adaptive import AdaptiveMaster, run_adaptive
+from heactv.system.errors import SimulationError, UsageError
+from heactv.system.master import simulate
+
+from oscillator.fixtures import exact, oscillator_system, test_fmus  # noqa: F401
+
+REC = ["m1.x", "m2.x", "m1.v", "m2.v"]
+
+
+def _err(res) -> float:
+    t = np.asarray(res.column("time"))
+    ex = exact(t)
+    return float(max(np.max(np.abs(res.column("m1.x") - ex[:, 0])), np.max(np.abs(res.column("m2.x") - ex[:, 1]))))
+
+
+def test_meets_tolerance_with_fewer_steps_than_fixed(test_fmus):
+    s = oscillator_system(test_fmus, stop=10.0)
+    res = run_adaptive(s, tolerance=1e-5, h_min=1e-4, h_max=0.5, h0=0.01, record=REC)
+    assert res.status == "completed"
+    np.testing.assert_allclose(res.column("time")[-1], 10.0, rtol=0, atol=1e-12,
+                               err_msg="the last step ends at the stop time")
+    # every accepted step met the local tolerance (no step forced at h_min)
+    assert res.adaptive["forced"] == 0
+    assert max(e for _, _, e in res.adaptive["history"]) <= 1.0
+    assert res.steps == len(res.adaptive["history"]) == len(res.column("time")) - 1
+    err_a = _err(res)
+    assert err_a <= 0.05, f"global error {err_a:.4g} m against the exact solution"
+    # a fixed step with twice the number of macro-steps is still less accurate
+    n_fixed = 2 * res.steps
+    fixed = simulate(s, step=10.0 / n_fixed, record=REC)
+    err_f = _err(fixed)
+    assert err_f > err_a, (n_fixed, err_f, res.steps, err_a)
+    # the step varies (grows where the coupling is smooth, shrinks where it is not)
+    hs = [h for _, h, _ in res.adaptive["history"]]
+    assert max(hs) > 3 * min(hs[:-1])
+
+
+def test_rejected_step_restores_state_exactly(test_fmus):
+    s = oscillator_system(test_fmus, stop=2.0)
+    # a first step far too large: rejected, rolled back, retried smaller
+    a = run_adaptive(s, tolerance=1e-6, h_min=1e-4, h_max=0.5, h0=0.5, record=REC)
+    assert a.adaptive["rejected"] >= 1 and a.adaptive["rejections"][0][0] == 0.0
+    h1 = a.adaptive["history"][0][1]
+    # the same run started directly with the step that was accepted: bit-identical results,
+    # so the rejected attempts left no trace in the FMUs (states restored exactly)
+    b = run_adaptive(s, tolerance=1e-6, h_min=1e-4, h_max=0.5, h0=h1, record=REC)
+    assert not [r for r in b.adaptive["rejections"] if r[0] == 0.0]
+    ta, tb = np.asarray(a.column("time")), np.asarray(b.column("time"))
+    n = min(len(ta), len(tb))
+    # identical as long as the controllers agree (they do: same state after the first step)
+    same = int(np.argmax(ta[:n] != tb[:n])) if np.any(ta[:n] != tb[:n]) else n
+    assert same >= 2
+    for name in REC:
+        np.testing.assert_array_equal(a.column(name)[:same], b.column(name)[:same],
+                                      err_msg=f"{name} after a rollback differs from a run without one")
+
+
+def test_discard_shrinks_the_step_and_retries(test_fmus):
+    # m1 discards every step that reaches past t = 1 s (fmi2Discard, state unchanged)
+    s = oscillator_system(test_fmus, stop=2.0, fail_time=1.0, fail_mode=1)
+    m = AdaptiveMaster(s, tolerance=1e-3, h_min=1e-3, h_max=0.2, h0=0.2, record=REC)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(SimulationError, match="discarded the step .* even at h_min") as exc:
+            m.run()
+    res = exc.value.result
+    assert res.status == "failed"
+    disc = [(t, h) for t, h, e in res.adaptive["rejections"] if e == "discard"]
+    assert len(disc) >= 3 and res.adaptive["discards"] == len(disc)
+    # the step was shrunk and retried: smaller and smaller steps got the run up to just before 1 s
+    assert disc[-1][1] < disc[0][1]
+    assert 1.0 - 2e-3 <= res.end_time <= 1.0, res.end_time
+    np.testing.assert_allclose(res.column("time")[-1], res.end_time, rtol=0, atol=0)
+
+
+def test_usage_errors(test_fmus):
+    s = oscillator_system(test_fmus, stop=1.0)
+    with pytest.raises(UsageError, match="h0"):
+        run_adaptive(s, tolerance=1e-3, h_min=1e-3, h_max=0.1, h0=1.0)
+    with pytest.raises(UsageError, match="tolerance"):
+        run_adaptive(s, tolerance=0.0, h_min=1e-3, h_max=0.1)
+    with pytest.raises(UsageError, match="h_min"):
+        run_adaptive(s, tolerance=1e-3, h_min=0.2, h_max=0.1)
