@@ -14,6 +14,7 @@ needsExecutionTool=false, canGetAndSetFMUstate=true, canSerializeFMUstate=true.
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 import shutil
 import sys
@@ -118,12 +119,18 @@ def build_fmu(shim: str | Path, out_dir: str | Path | None = None, *,
         script = stage / f"{module}.py"
         script.write_text(_IMPORT.sub(lambda m: f"{m.group(1)}{package}.", shim_path.read_text()))
         dest = out / f"{fmu_name or name}.fmu"
+        # build beside the destination and rename: a reader (or a concurrent build of the
+        # same FMU) never sees a half-written archive
+        partial = stage / f"{fmu_name or name}.fmu"
         saved_path = list(sys.path)
         saved_modules = set(sys.modules)
         try:
-            FmuBuilder.build_FMU(script, dest=dest, project_files=[pkg],
+            FmuBuilder.build_FMU(script, dest=partial, project_files=[pkg],
                                  needsExecutionTool=False, canGetAndSetFMUstate=True,
                                  canSerializeFMUstate=True)
+            tmp_dest = dest.with_name(f".{dest.name}.{os.getpid()}.partial")
+            shutil.copyfile(partial, tmp_dest)
+            os.replace(tmp_dest, dest)
         finally:
             sys.path[:] = saved_path
             for m in set(sys.modules) - saved_modules:

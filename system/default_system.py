@@ -278,6 +278,10 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
             continue
         s.connect(a, b)
     s.metadata["iterate_loops"] = False  # no algebraic loop: the controller samples v_bus
+    # docs/accuracy.md: at 10 ms Jacobi's cushion-pressure error is 7.7 % of its peak
+    # (out of tolerance) and Jacobi breaks down at 20 ms; Gauss-Seidel at 10 ms is within
+    # tolerance at the same cost
+    s.metadata["algorithm"] = "gauss-seidel"
     s.metadata["stop_condition"] = f"vehicle.x >= {float(scenario['distance_m']):g}"
     s.metadata["summary"] = "default"
     s.metadata["estimation"] = bool(estimation)
@@ -371,7 +375,7 @@ def summarize(columns: Mapping[str, np.ndarray], status: str = "", steps: int | 
 
 def run_default(*, build_dir: str | Path | None = None, out: str | Path | None = None,
                 step: float | None = None, stop_time: float | None = None,
-                algorithm: str = "jacobi", overrides: Mapping[str, Any] | None = None,
+                algorithm: str | None = None, overrides: Mapping[str, Any] | None = None,
                 estimation: bool = True, scenario: Mapping[str, Any] = SCENARIO,
                 **master_kwargs: Any):
     """Run the default scenario; returns ``(RunResult, summary dict)``.
@@ -385,7 +389,7 @@ def run_default(*, build_dir: str | Path | None = None, out: str | Path | None =
     for k, v in (overrides or {}).items():
         s.set(k, v)
     master_kwargs.setdefault("iterate_loops", s.metadata.get("iterate_loops", False))
-    m = Master(s, step=step or s.step, stop_time=stop_time, algorithm=algorithm, out=out,
+    m = Master(s, step=step or s.step, stop_time=stop_time, algorithm=algorithm or s.metadata["algorithm"], out=out,
                stop_condition=master_kwargs.pop("stop_condition", s.metadata.get("stop_condition")),
                **master_kwargs)
     res = m.run()

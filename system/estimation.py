@@ -175,7 +175,10 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     scen["estimation"] = est
     if params.get("distance_m") is not None:
         scen["distance_m"] = float(params["distance_m"])
-    res, summary = run_default(scenario=scen, estimation=True, progress=None)
+    # Jacobi: the off-line replay of the estimator (for NEES, below) reproduces the FMU's
+    # inputs only with Jacobi's timing (each FMU sees the others' outputs of the previous
+    # communication point); under Gauss-Seidel the estimator sees same-step sensor samples
+    res, summary = run_default(scenario=scen, estimation=True, progress=None, algorithm="jacobi")
     if res.status not in ("completed", "stopped"):
         raise UsageError(f"run with seed {params['seed']}: {res.status} ({res.reason})")
     cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
@@ -232,8 +235,13 @@ def run_all(param_list: Sequence[Mapping[str, Any]], workers: int = 1) -> list[d
     :func:`heactv.system.sweep.run_tasks` (dask worker processes)."""
     if workers <= 1:
         return [run_one(p) for p in param_list]
-    from .sweep import run_tasks
-    return list(run_tasks(run_one, list(param_list), workers=workers))
+    from .sweep import TaskFailure, run_tasks
+    results = list(run_tasks(run_one, list(param_list), workers=workers))
+    failed = [r for r in results if isinstance(r, TaskFailure)]
+    if failed:
+        raise UsageError(f"{len(failed)} of {len(results)} runs failed; first: seed "
+                         f"{failed[0].params.get('seed')}: {failed[0].error}")
+    return results
 
 
 # ----------------------------------------------------------------------------------------

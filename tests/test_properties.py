@@ -83,3 +83,63 @@ def test_sinkage_grows_with_pressure(p1, p2, k_p, m_m, D_h):
 def test_traction_never_exceeds_cap(slip, cap, L, K_w, law):
     F = float(gross_traction(slip, cap, L, K_w, law))
     assert abs(F) <= cap * (1 + 1e-12), (F, cap)
+
+
+# -- plenum, battery: invariants under arbitrary bounded inputs --------------------------
+from heactv.components.electrical import Electrical, ElectricalParams  # noqa: E402
+from heactv.components.errors import ModelError  # noqa: E402
+from heactv.components.plenum import Plenum  # noqa: E402
+
+
+@settings(**SETTINGS)
+@given(st.floats(0.0, 400.0), st.floats(-0.05, 0.05), st.floats(-0.5, 0.5), st.floats(0.0, 4000.0))
+def test_plenum_pressure_never_negative(fan_cmd, gap, gap_rate, p0):
+    model = Plenum()
+    x = np.array([p0, 0.0])
+    u = np.array([fan_cmd, gap, gap_rate])
+    for k in range(20):
+        x = model.advance(k * 0.01, 0.01, x, u)
+        y = model.output_dict((k + 1) * 0.01, x, u)
+        assert y["p_cushion"] >= 0.0, f"negative cushion pressure {y['p_cushion']} at step {k}"
+
+
+def _electrical_run(soc0, cmd, F, P_fan, P_prop, h, n):
+    """Outputs of the electrical component at t = k h under constant inputs (or None if the
+    pack refuses the load with a ModelError)."""
+    model = Electrical(ElectricalParams(soc0=soc0))
+    x = model.initial_state()
+    u = np.array([cmd, F, P_fan, P_prop])
+    out = [model.output_dict(0.0, x, u)]
+    try:
+        for k in range(n):
+            x = model.advance(k * h, h, x, u)
+            out.append(model.output_dict((k + 1) * h, x, u))
+    except ModelError:
+        return None  # the pack cannot deliver that power: a clean refusal, not a violation
+    return out
+
+
+@settings(**SETTINGS)
+@given(st.floats(0.0, 1.0), st.floats(0.0, 13.0), st.floats(0.0, 400.0), st.floats(0.0, 1500.0),
+       st.floats(0.0, 1500.0))
+def test_soc_stays_in_unit_interval(soc0, cmd, F, P_fan, P_prop):
+    out = _electrical_run(soc0, cmd, F, P_fan, P_prop, h=0.05, n=40)
+    for y in out or []:
+        assert 0.0 <= y["soc"] <= 1.0, f"SOC {y['soc']} outside [0, 1]"
+
+
+@settings(**SETTINGS)
+@given(st.floats(0.05, 1.0), st.floats(0.0, 13.0), st.floats(0.0, 400.0), st.floats(0.0, 1500.0),
+       st.floats(0.0, 1500.0))
+def test_energy_balance_closes(soc0, cmd, F, P_fan, P_prop):
+    """Battery plus alternator energy = energy delivered to the loads (the flat-battery
+    regime, SOC 0, switches the motors off and on: excluded from this smooth check)."""
+    h, n = 1e-3, 500
+    out = _electrical_run(soc0, cmd, F, P_fan, P_prop, h=h, n=n)
+    if out is None:
+        return
+    loads = [y["P_track_electric"] + P_fan + P_prop for y in out]
+    y = out[-1]
+    delivered = float(np.trapezoid(loads, dx=h))
+    np.testing.assert_allclose(y["E_drawn"] + y["E_charged"], delivered, rtol=2e-3, atol=0.05,
+                               err_msg="energy balance of the electrical system")
