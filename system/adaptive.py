@@ -28,19 +28,16 @@ stop time.  Multi-rate stepping and Gauss-Seidel are not combined with it.
 from __future__ import annotations
 
 import math
-import time as _time
 import warnings
 from typing import Any, Sequence
 
 from .description import System, split_name
 from .errors import SimulationError, SystemDescriptionError, UsageError
-from .fmu import STATUS_NAMES
 from .master import Master, StopCondition
 from .results import RunResult
 
 __all__ = ["AdaptiveMaster", "run_adaptive"]
 
-DISCARD = 2
 
 
 class AdaptiveMaster(Master):
@@ -128,18 +125,7 @@ class AdaptiveMaster(Master):
 
     def _try_step(self, name: str, t: float, h: float) -> bool:
         """doStep; False on fmi2Discard, SimulationError on Error/Fatal."""
-        inst = self.instances[name]
-        t0 = _time.perf_counter()
-        st = inst.do_step(t, h)
-        self.result.dostep_time_s[name] += _time.perf_counter() - t0
-        self.result.dosteps[name] += 1
-        if st == DISCARD:
-            return False
-        if st > 1:
-            label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
-            raise SimulationError(f"FMU {name!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
-                                  component=name, time=t, detail=label, log=list(inst.log))
-        return True
+        return self._do_step(name, t, h, discard_ok=True)
 
     def _step_all(self, t: float, h: float) -> bool:
         """One Jacobi step of every FMU from the inputs set at ``t``, then the exchange at

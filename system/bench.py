@@ -91,7 +91,6 @@ class _BareMaster(Master):
     loop_time = 0.0
 
     def _run_loop(self, observers, rec_keys):
-        import ctypes
         calls = []
         for n in self.names:
             inst = self.instances[n]
@@ -221,7 +220,6 @@ def bench_monolithic(system, horizon: float) -> dict[str, Any]:
 
 
 def bench_estimator(n: int) -> dict[str, Any]:
-    import numpy as np
     from ..components.estimator import Estimator
     out = {}
     for ftype, label in ((0, "ekf"), (1, "ukf")):

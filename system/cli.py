@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..components.errors import HeactvError
-from .errors import FMUFileError, ParameterValueError, SimulationError, SystemDescriptionError, UsageError
+from .errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 
 __all__ = ["main"]
 

@@ -32,7 +32,6 @@ Seeds: the filter's process noise (``q_slip``, ``q_z`` in
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import math
@@ -400,7 +399,7 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
 # CLI
 # ----------------------------------------------------------------------------------------
 def _fmt_table(ev: Mapping[str, Any]) -> str:
-    rows = [("", "filter", "raw", f"moving average"),
+    rows = [("", "filter", "raw", "moving average"),
             ("slip RMSE [pp]", ev["slip_rmse_pp"], ev["raw_slip_rmse_pp"], ev["moving_average_slip_rmse_pp"]),
             ("sinkage RMSE [mm]", ev["sinkage_rmse_mm"], ev["raw_sinkage_rmse_mm"],
              ev["moving_average_sinkage_rmse_mm"])]

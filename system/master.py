@@ -29,9 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
-from .description import Component, Connection, System, split_name
+from .description import Connection, System, split_name
 from .errors import FMUFileError, ParameterValueError, SimulationError, SystemDescriptionError, UsageError
-from .fmu import STATUS_NAMES, FMUFile, Instance, RealPort, load_fmu
+from .fmu import STATUS_NAMES, FMUFile, Instance, load_fmu
 from .results import CsvObserver, MemoryObserver, RunResult
 
 __all__ = ["Master", "simulate", "check_system", "find_algebraic_loops", "gauss_seidel_order",
@@ -668,16 +668,21 @@ class Master:
                                               log=list(insts[c].log))
                     pub[key] = v
 
-    def _do_step(self, name: str, t: float, h: float) -> None:
+    def _do_step(self, name: str, t: float, h: float, *, discard_ok: bool = False) -> bool:
+        """fmi2DoStep with timing and counting.  Error/Fatal (and Discard unless
+        ``discard_ok``) raise SimulationError; returns False on an accepted Discard."""
         inst = self.instances[name]
         t0 = _time.perf_counter()
         st = inst.do_step(t, h)
         self.result.dostep_time_s[name] += _time.perf_counter() - t0
         self.result.dosteps[name] += 1
+        if st == 2 and discard_ok:
+            return False
         if st > 1:
             label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
             raise SimulationError(f"FMU {name!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
                                   component=name, time=t, detail=label, log=list(inst.log))
+        return True
 
     def _step_loops(self, comps: list[str], t: float, h: float) -> None:
         """Fixed-point iteration of the algebraic loops over one step.

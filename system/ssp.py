@@ -518,7 +518,6 @@ def write_osp_config(system: System, path: Path, res_names: dict[Path, str] | No
     from lxml import etree
     from .fmu import load_fmu
     ns = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
-    E = lambda tag, **a: etree.Element(f"{{{ns}}}{tag}", **a)  # noqa: E731
     root = etree.Element(f"{{{ns}}}OspSystemStructure", nsmap={None: ns}, version="0.1")
     etree.SubElement(root, f"{{{ns}}}StartTime").text = repr(float(system.start_time))
     if system.step:

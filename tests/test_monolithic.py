@@ -9,7 +9,6 @@
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,7 +91,6 @@ def test_oscillators_match_the_closed_form():
 
 
 def test_algebraic_loop_is_refused():
-    s.connect("m1.F_echo", "m2.F_in") if False else None
     s2 = System("loop", stop_time=1.0)
     s2.components["a"] = Component("a", Path("osc.fmu"), {})
     s2.components["b"] = Component("b", Path("osc.fmu"), {})
@@ -164,7 +162,7 @@ def test_default_system_cosimulation_converges_to_the_reference():
     part), and the 0.5 ms speed error below 1e-3 m/s (the fast study gives ~5e-4 m/s
     at 2 ms over 1 s, i.e. ~1e-4 here).
     """
-    from heactv.system.accuracy import QUANTITIES, cosimulate, errors, plain_system, reference
+    from heactv.system.accuracy import cosimulate, errors, plain_system, reference
     system = plain_system()
     stop = 0.4
     grid = 0.002 * np.arange(int(round(stop / 0.002)) + 1)

@@ -1,7 +1,6 @@
 """SSP 1.0 reading (with validation) and writing."""
 from __future__ import annotations
 
-import shutil
 import zipfile
 
 import numpy as np

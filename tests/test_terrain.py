@@ -269,10 +269,9 @@ def test_feedthrough_is_exact():
 
 # ----------------------------------------------------------------------------- FMU
 fmpy = pytest.importorskip("fmpy")
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from _fmi import (build_module_fmu, drive, extracted, fmu_series, free, open_slave,  # noqa: E402
+from _fmi import (build_module_fmu, drive, fmu_series, free, open_slave,  # noqa: E402
                   output_dependencies, read_reference, rollback_step, set_and_step)
 
 fmu = build_module_fmu("terrain")

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heactv.components import plenum as plm
 from heactv.components import terrain as ter
 from heactv.components.plenum import PlenumParams
 from heactv.system import validation as V
@@ -78,7 +77,7 @@ def test_delta_sweep_power_and_optimum(res):
 
 
 def test_cushion_closed_forms_eqs_15_24(res):
-    cu, pp = res["cushion"], PlenumParams()
+    cu = res["cushion"]
     W = cu["W_ac"]
     p_f = 101325.0 + W / 0.544                                   # Eq. 17
     k_C = p_f * 1.4 * 0.544 / 0.3                                # Eq. 18

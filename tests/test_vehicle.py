@@ -6,7 +6,6 @@ itself on :func:`reference_series`; the FMU test compares the FMU's output again
 """
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
