@@ -54,11 +54,13 @@ MA_WINDOW_SLIP_S = 0.3
 MA_WINDOW_Z_S = 0.5
 #: slip errors count only where the true speed is >= this [m/s] (= ESTIMATOR_RMSE_V_MIN)
 V_EVAL_MIN = 1.0
-#: latency of the sensor chain in communication steps: a sensor sample taken at t_k sees the
-#: truth of t_k - h (docs/estimation.md, Timing) and reaches the estimator at t_k + h, so the
-#: estimate at t describes the plant at t - 2h.  The "lag_aligned" statistics compare the
-#: estimate with the truth of 2 steps earlier (the filter's own error without the latency).
-LAG_STEPS = 2
+#: latency of the sensor chain in communication steps, by algorithm.  Jacobi: a sensor sample
+#: taken at t_k sees the truth of t_k - h and reaches the estimator at t_k + h, so the estimate
+#: at t describes the plant at t - 2h.  Gauss-Seidel in the default order (plant, controller,
+#: sensors, estimator): the sensors step on the plant's outputs of the same step and the
+#: estimator on the sensors' outputs of the same step, so no latency.  The "lag_aligned"
+#: statistics compare the estimate with the truth that many steps earlier.
+LAG_STEPS = {"jacobi": 2, "gauss-seidel": 0}
 #: NEES states: (estimator column, truth column)
 NEES_STATES = (("v_hat", "vehicle.v"), ("slip_hat", "vehicle.slip"), ("z_hat", "vehicle.z"))
 
@@ -128,8 +130,13 @@ class _LoggingEstimator:
         self.nis: list[tuple[str, float]] = []
 
 
-def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, Any]) -> dict[str, Any]:
+def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, Any],
+                     input_lead: int = 0) -> dict[str, Any]:
     """Re-run the estimator component on the recorded sensor outputs exactly as the FMU ran.
+
+    ``input_lead``: which recorded row the estimator's inputs of the step [t_k, t_k+1] come
+    from: 0 for Jacobi (row k, the values at t_k), 1 for Gauss-Seidel with the sensors
+    stepped before the estimator (row k+1, the sensors' outputs of the same step).
 
     Returns ``{"x": (n, 13) outputs, "P": (n, 5, 5), "nis": {m: array}}`` at the recorded
     times (row k: after the step ending at time[k]; row 0: the initial state).
@@ -147,14 +154,14 @@ def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, An
     X[0] = m.outputs_of(t[0], x, U[0])
     P[0] = m.filter.P
     for k in range(n - 1):
-        # the FMU's step [t_k, t_k+1] with the inputs set at t_k (Jacobi).  The estimator has no
+        # the FMU's step [t_k, t_k+1] with the inputs it was given (see input_lead).  The estimator has no
         # continuous state (derivatives 0) and acts only at its instants, which fall on the last
         # sub-step of a step: update_discrete at t_k + n_sub dt, the time advance() would pass
         h = t[k + 1] - t[k]
         nsub = max(1, math.ceil(h / m.max_step - 1e-9))
         for j in range(nsub):
-            x = m.update_discrete(t[k] + (j + 1) * (h / nsub), x, U[k])
-        X[k + 1] = m.outputs_of(t[k + 1], x, U[k])
+            x = m.update_discrete(t[k] + (j + 1) * (h / nsub), x, U[k + input_lead])
+        X[k + 1] = m.outputs_of(t[k + 1], x, U[k + input_lead])
         P[k + 1] = m.filter.P
     nis: dict[str, list[float]] = {"v": [], "omega": [], "z": []}
     for name, val in le.nis:
@@ -174,17 +181,21 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     scen["estimation"] = est
     if params.get("distance_m") is not None:
         scen["distance_m"] = float(params["distance_m"])
-    # Jacobi: the off-line replay of the estimator (for NEES, below) reproduces the FMU's
-    # inputs only with Jacobi's timing (each FMU sees the others' outputs of the previous
-    # communication point); under Gauss-Seidel the estimator sees same-step sensor samples
-    res, summary = run_default(scenario=scen, estimation=True, progress=None, algorithm="jacobi")
+    from .default_system import default_system
+    from .master import gauss_seidel_order
+    algorithm = str(params.get("algorithm") or default_system(estimation=True).metadata["algorithm"])
+    res, summary = run_default(scenario=scen, estimation=True, progress=None, algorithm=algorithm)
     if res.status not in ("completed", "stopped"):
         raise UsageError(f"run with seed {params['seed']}: {res.status} ({res.reason})")
     cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
     t = cols["time"]
     vp = VehicleParams()
     ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket})["estimator"]
-    rep = replay_estimator(cols, ep)
+    lead = 0
+    if algorithm == "gauss-seidel":
+        order = gauss_seidel_order(default_system(estimation=True))
+        lead = int(order.index("sensors") < order.index("estimator"))
+    rep = replay_estimator(cols, ep, input_lead=lead)
     # the replay must reproduce the FMU's outputs (same code, same inputs)
     for j, nm in enumerate(("v_hat", "slip_hat", "z_hat")):
         d = float(np.max(np.abs(rep["x"][:, j] - cols[f"estimator.{nm}"])))
@@ -200,12 +211,14 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     e = np.column_stack([cols[f"estimator.{a}"] - cols[b] for a, b in NEES_STATES])
     Psub = rep["P"][:, :3, :3]
     nees = np.einsum("ki,ki->k", e, np.linalg.solve(Psub, e[:, :, None])[:, :, 0])
-    L = LAG_STEPS
+    L = LAG_STEPS[algorithm]
     ea = e.copy()
-    ea[L:] = np.column_stack([cols[f"estimator.{a}"][L:] - cols[b][:-L] for a, b in NEES_STATES])
+    if L:
+        ea[L:] = np.column_stack([cols[f"estimator.{a}"][L:] - cols[b][:-L] for a, b in NEES_STATES])
     nees_lag = np.einsum("ki,ki->k", ea, np.linalg.solve(Psub, ea[:, :, None])[:, :, 0])
     return {
         "seed": int(params["seed"]),
+        "algorithm": algorithm, "lag_steps": L,
         "filter_type": est["filter_type"],
         "time": t[sel],
         "slip": slip[sel], "slip_hat": cols["estimator.slip_hat"][sel], "slip_std": cols["estimator.slip_std"][sel],
@@ -261,6 +274,7 @@ def evaluate(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             "moving_average_slip_rmse_pp", "moving_average_sinkage_rmse_mm",
             "slip_rmse_pp_lag_aligned", "sinkage_rmse_mm_lag_aligned")
     out: dict[str, Any] = {"runs": N, "seeds": [int(r["seed"]) for r in results],
+                           "algorithm": results[0]["algorithm"], "lag_steps": results[0]["lag_steps"],
                            "tuning_seeds": list(TUNING_SEEDS), "t_skip_s": T_SKIP,
                            "slip_v_min_mps": V_EVAL_MIN,
                            "filter": "ekf" if results[0]["filter_type"] == 0 else "ukf"}
@@ -406,7 +420,7 @@ def _fmt_table(ev: Mapping[str, Any]) -> str:
     lines = [f"{rows[0][0]:<18}{rows[0][1]:>10}{rows[0][2]:>10}{rows[0][3]:>16}"]
     for r in rows[1:]:
         lines.append(f"{r[0]:<18}{r[1]:>10.3f}{r[2]:>10.3f}{r[3]:>16.3f}")
-    lines.append(f"lag-aligned (truth {LAG_STEPS} steps earlier): slip {ev['slip_rmse_pp_lag_aligned']:.3f} pp, "
+    lines.append(f"lag-aligned (truth {ev['lag_steps']} steps earlier): slip {ev['slip_rmse_pp_lag_aligned']:.3f} pp, "
                  f"sinkage {ev['sinkage_rmse_mm_lag_aligned']:.3f} mm")
     lines.append(f"mean NEES ({ev['nees_dof']} dof) {ev['nees_mean']:.3f}  band [{ev['nees_band'][0]:.3f}, "
                  f"{ev['nees_band'][1]:.3f}]  fraction of instants in band {ev['nees_fraction_in_band']:.2f}  "

@@ -35,11 +35,10 @@ def test_keys_and_figures(evaluation):
 def test_filter_beats_raw(evaluation):
     ev, _ = evaluation
     assert ev["sinkage_rmse_mm"] < ev["raw_sinkage_rmse_mm"], ev
-    # slip: in a short run the errors are dominated by the start-up slip ringing (~7 Hz), which
-    # the 2-step sensor latency turns into error for filter and raw values alike; the filter
-    # beats the raw values once compared with the truth of its own instant (t - 2 h)
-    assert ev["slip_rmse_pp_lag_aligned"] < ev["raw_slip_rmse_pp"], (ev["slip_rmse_pp_lag_aligned"],
-                                                                     ev["raw_slip_rmse_pp"])
+    # the default scenario runs Gauss-Seidel: no sensor-chain latency, so the filter's slip
+    # is compared with the truth of the same instant
+    assert ev["algorithm"] == "gauss-seidel" and ev["lag_steps"] == 0, ev
+    assert ev["slip_rmse_pp"] < ev["raw_slip_rmse_pp"], (ev["slip_rmse_pp"], ev["raw_slip_rmse_pp"])
 
 
 def test_deterministic(evaluation, tmp_path):
