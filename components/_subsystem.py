@@ -57,7 +57,21 @@ class Subsystem:
         instant).  Outputs not listed depend on the state only.  This becomes the
         FMU's ModelStructure, from which a master detects algebraic loops.
     max_step : float
-        Largest internal integration step [s].
+        Largest internal integration step [s].  Chosen per subsystem from the largest
+        eigenvalue of its own state Jacobian with the inputs held (RK4 is stable for
+        :math:`|\\lambda| \\Delta t < 2.78` and its local error is
+        :math:`O((\\lambda \\Delta t)^5)`; docs/performance.md lists the eigenvalues).
+    continuous : bool
+        False for purely discrete subsystems (sensors, estimator): :meth:`advance`
+        then skips the Runge-Kutta stages and only calls :meth:`update_discrete` at
+        the end of each sub-step.
+    scalar_state : bool
+        True when :meth:`derivatives` and :meth:`update_discrete` only index ``x`` and
+        ``u`` element by element (no array arithmetic, no numpy methods other than
+        ``copy``): :meth:`advance` then runs the same RK4 on lists of Python floats,
+        which is about 1.5x faster for these small vectors and gives the same numbers
+        (same operations in the same order).  Off by default, so that a subsystem
+        written with array arithmetic is never handed a list.
     """
 
     params_class: ClassVar[type] = Parameters
@@ -66,6 +80,8 @@ class Subsystem:
     outputs: ClassVar[tuple[Signal, ...]] = ()
     feedthrough: ClassVar[Mapping[str, Sequence[str]]] = {}
     max_step: ClassVar[float] = 1e-3
+    continuous: ClassVar[bool] = True
+    scalar_state: ClassVar[bool] = False
 
     def __init__(self, params: Parameters | None = None):
         if params is None:
@@ -115,7 +131,13 @@ class Subsystem:
         n = max(1, math.ceil(h / self.max_step - 1e-9))
         dt = h / n
         x = np.array(x, dtype=float)
+        if not self.continuous:
+            for k in range(n):
+                x = self.update_discrete(t0 + (k + 1) * dt, x, u)
+            return x
         f = self.derivatives
+        if self.scalar_state:
+            return self._advance_scalar(t0, dt, n, x, u)
         for k in range(n):
             t = t0 + k * dt
             # classical RK4, inputs held (zero-order hold)
@@ -129,6 +151,29 @@ class Subsystem:
             bad = [s.name for s, v in zip(self.states, x) if not math.isfinite(v)]
             raise ModelError(f"{type(self).__name__}: state {', '.join(bad)} became non-finite "
                              f"in the step from t={t0!r} s with h={h!r} s")
+        return x
+
+    def _advance_scalar(self, t0: float, dt: float, n: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """:meth:`advance`'s RK4 on Python floats (``scalar_state`` subsystems)."""
+        f = self.derivatives
+        ul = [float(v) for v in u]
+        xl = [float(v) for v in x]
+        half = 0.5 * dt
+        sixth = dt / 6.0
+        for k in range(n):
+            t = t0 + k * dt
+            # classical RK4, inputs held (zero-order hold); same operations as the array path
+            k1 = f(t, xl, ul).tolist()
+            k2 = f(t + half, [a + half * b for a, b in zip(xl, k1)], ul).tolist()
+            k3 = f(t + half, [a + half * b for a, b in zip(xl, k2)], ul).tolist()
+            k4 = f(t + dt, [a + dt * b for a, b in zip(xl, k3)], ul).tolist()
+            xl = [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(xl, k1, k2, k3, k4)]
+            xl = self.update_discrete(t0 + (k + 1) * dt, xl, ul)
+        x = np.array(xl, dtype=float)
+        if not np.all(np.isfinite(x)):
+            bad = [s.name for s, v in zip(self.states, x) if not math.isfinite(v)]
+            raise ModelError(f"{type(self).__name__}: state {', '.join(bad)} became non-finite "
+                             f"in the step from t={t0!r} s with h={dt * n!r} s")
         return x
 
     # -- conveniences ------------------------------------------------------------------

@@ -165,6 +165,9 @@ class Controller(Subsystem):
     """Track speed/slip, cushion and propeller control (continuous PI with anti-windup)."""
 
     params_class = ControllerParams
+    #: PI integrators and anti-windup (|lambda| <= 1/T_aw = 2 1/s): RK4 at 10 ms
+    max_step = 1e-2
+    scalar_state = True  # derivatives index x and u element-wise
     states = (
         Signal("xi_v", "m", "speed loop integrator (integral of v_ref - v)"),
         Signal("xi_z", "m.s", "cushion loop integrator (integral of z - z_ref)"),

@@ -182,7 +182,11 @@ class Electrical(Subsystem):
     _BUS = ("track_voltage_cmd", "P_fan_electric", "P_prop_electric")
     feedthrough = {"v_bus": _BUS, "i_batt": _BUS, "i_motor": _BUS, "tau_motor": _BUS,
                    "P_track_electric": _BUS, "P_track_mech": _BUS, "P_battery": _BUS}
-    max_step = 1e-3
+    #: own-state eigenvalues with the inputs held: sprocket speed -27.5 1/s (motor back-emf
+    #: and gear), RC branch -1/(R1 C1): RK4 at 5 ms has |lambda| dt <= 0.14 (at 10 ms the
+    #: 60 s energy balance of tests/test_electrical.py closes to 1.1e-6 instead of 1e-6)
+    max_step = 5e-3
+    scalar_state = True  # derivatives index x and u element-wise
 
     def initial_state(self) -> np.ndarray:
         p = self.params

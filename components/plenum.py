@@ -23,7 +23,7 @@ from scipy.optimize import brentq
 
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
-from .errors import ParameterError
+from .errors import ModelError, ParameterError
 
 __all__ = ["PlenumParams", "Plenum", "QuasiStaticPlenum", "leakage_flow", "fan_flow",
            "steady_state_pressure", "cushion_stiffness", "compression", "natural_frequency_fixed",
@@ -232,6 +232,28 @@ def natural_frequency_free(k_T: float, M_ac: float, M_A: float | None = None) ->
 
 
 # -- the subsystems ------------------------------------------------------------------------------
+def _pressure_rate(pg: float, omega: float, h_leak: float, vol: float, q_vol: float,
+                   params: PlenumParams) -> float:
+    """dp/dt of the gauge cushion pressure [Pa/s] (mass balance with compressibility).
+
+    ``q_vol = A_C dg/dt`` is the volume rate of the plate gap; ``vol`` the cushion volume.
+    """
+    # V dp/dt = n (p + p_atm) (Q_fan - Q_leak - A_C dg/dt)
+    q_net = fan_flow(pg, omega, params) - leakage_flow(pg, h_leak, params) - q_vol
+    dp = params.n_poly * (max(pg, 0.0) + params.p_atm) * q_net / vol
+    if pg <= 0.0 and dp < 0.0:
+        dp = 0.0  # the plenum cannot go below ambient
+    return dp
+
+
+def _phi1(z: float) -> float:
+    """:math:`\varphi_1(z) = (e^z - 1)/z`, with its series near 0."""
+    if abs(z) < 1e-5:
+        # phi1(z) = 1 + z/2 + z^2/6 + O(z^3)
+        return 1.0 + z * (0.5 + z / 6.0)
+    return math.expm1(z) / z
+
+
 _INPUTS = (
     Signal("fan_speed_cmd", "rad/s", "fan speed command (clipped to [0, omega_max])"),
     Signal("plate_gap", "m", "gap between skirt/plate bottom and ground (> 0: riding high)"),
@@ -297,9 +319,14 @@ class Plenum(_PlenumBase):
     states = (Signal("p", "Pa", "gauge cushion pressure"),
               Signal("omega_fan", "rad/s", "fan speed"))
     feedthrough = {"Q_leak": ("plate_gap",), "h_leak": ("plate_gap",)}
-    #: RK4 step: the pressure time constant is ~4 ms; the regularised square roots keep
-    #: |lambda| dt < 2.78 (RK4 stability) for dt = 2e-4 s.
-    max_step = 2e-4
+    #: largest sub-step of :meth:`advance` (exponential Rosenbrock-Euler, A-stable): the
+    #: pressure eigenvalue is -280 1/s typically and down to -7.6e3 1/s at spin-up
+    #: (regularised square roots), which an explicit RK4 could only take at 0.2 ms.
+    max_step = 5e-3
+    #: relative local error per sub-step (of 1 Pa + p) that shrinks the sub-step
+    local_tolerance = 1e-2
+    #: smallest sub-step [s]: accepted whatever its error estimate
+    min_step = 1e-5
 
     def initial_state(self) -> np.ndarray:
         return np.array([self.params.p0, self.params.omega_fan0])
@@ -308,15 +335,78 @@ class Plenum(_PlenumBase):
         p = self.params
         pg, omega = float(x[0]), float(x[1])
         gap, gap_rate = float(u[1]), float(u[2])
-        h = leak_gap(gap, p)
         # cushion volume V = A_C (h_i + max(g, 0))
         vol = p.A_C * (p.h_i + max(gap, 0.0))
-        # mass balance with compressibility: V dp/dt = n (p + p_atm) (Q_fan - Q_leak - A_C dg/dt)
-        q_net = fan_flow(pg, omega, p) - leakage_flow(pg, h, p) - p.A_C * gap_rate
-        dp = p.n_poly * (max(pg, 0.0) + p.p_atm) * q_net / vol
-        if pg <= 0.0 and dp < 0.0:
-            dp = 0.0  # the plenum cannot go below ambient
+        dp = _pressure_rate(pg, omega, leak_gap(gap, p), vol, p.A_C * gap_rate, p)
         return np.array([dp, self._fan_rate(omega, u)])
+
+    def advance(self, t0: float, h: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """State at ``t0 + h`` with the inputs held: exact fan lag, exponential pressure step.
+
+        With the command held, the fan lag has the exact solution
+
+        .. math:: \\omega(t + \\Delta t) = \\omega_c + (\\omega(t) - \\omega_c)\\, e^{-\\Delta t/\\tau_{fan}}
+
+        and the (stiff, scalar) pressure equation :math:`\\dot p = f(p, \\omega)` is advanced
+        by the exponential Rosenbrock-Euler method (second order, exact for linear
+        :math:`f`, A-stable) with the fan speed of the sub-step's midpoint:
+
+        .. math:: p_{k+1} = \\max\\left(0,\\; p_k + \\Delta t\\, \\varphi_1(\\Delta t J_k)\\, f_k\\right),
+                  \\quad \\varphi_1(z) = \\frac{e^z - 1}{z}, \\quad J_k = \\frac{\\partial f}{\\partial p}
+
+        (:math:`J_k` by a forward difference).  The sub-step starts at ``h / ceil(h /
+        max_step)`` in every call (no state carried between calls) and is shrunk where the
+        local error estimate against explicit Euler,
+        :math:`e = \\Delta t\\, |\\varphi_1(\\Delta t J) - 1|\\, |f|`, exceeds
+        ``local_tolerance * (1 Pa + |p|)`` (fast transients such as a spin-up from ambient);
+        it never exceeds ``max_step``.  Against a Radau solution at rtol 1e-11 on the default
+        run's inputs the pressure differs by at most 1.1 Pa (rms 0.24 Pa) with 2.6 sub-steps
+        per 10 ms; the former RK4 needed 50 at 0.2 ms (docs/models/plenum.md).
+
+        Raises
+        ------
+        ModelError
+            If the step size is not positive or the state becomes non-finite.
+        """
+        if not h > 0.0:
+            raise ModelError(f"Plenum: step size must be > 0, got {h!r}")
+        p = self.params
+        dt = h / max(1, math.ceil(h / self.max_step - 1e-9))
+        pg, omega = float(x[0]), float(x[1])
+        cmd = min(max(float(u[0]), 0.0), p.omega_max)
+        gap, gap_rate = float(u[1]), float(u[2])
+        h_leak = leak_gap(gap, p)
+        vol = p.A_C * (p.h_i + max(gap, 0.0))
+        q_vol = p.A_C * gap_rate
+        done, k = 0.0, 0
+        while h - done > 1e-12 * h:
+            dt = min(dt, h - done)
+            # fan speed at the sub-step's midpoint (exact lag)
+            omega_mid = cmd + (omega - cmd) * math.exp(-0.5 * dt / p.tau_fan)
+            f0 = _pressure_rate(pg, omega_mid, h_leak, vol, q_vol, p)
+            # J = df/dp, forward difference
+            d = 1e-6 * max(1.0, abs(pg))
+            J = (_pressure_rate(pg + d, omega_mid, h_leak, vol, q_vol, p) - f0) / d
+            phi = _phi1(dt * J)
+            # local error estimate against explicit Euler: dt |phi1(dt J) - 1| |f|
+            err = dt * abs(phi - 1.0) * abs(f0)
+            scale = self.local_tolerance * (1.0 + abs(pg))
+            k += 1
+            if err <= scale or dt <= self.min_step:
+                # p_{k+1} = p_k + dt phi1(dt J) f(p_k)
+                pg = max(pg + dt * phi * f0, 0.0)
+                # omega_{k+1} = omega_c + (omega_k - omega_c) exp(-dt / tau_fan)
+                omega = cmd + (omega - cmd) * math.exp(-dt / p.tau_fan)
+                done += dt
+                grow = 4.0 if err == 0.0 else min(4.0, 0.9 * math.sqrt(scale / err))
+                dt = min(self.max_step, dt * grow)
+            else:
+                dt = max(self.min_step, dt * max(0.2, 0.9 * math.sqrt(scale / err)))
+            if k > 100000:
+                raise ModelError(f"Plenum: more than 100000 sub-steps in the step from t={t0!r} s")
+        if not (math.isfinite(pg) and math.isfinite(omega)):
+            raise ModelError(f"Plenum: state became non-finite in the step from t={t0!r} s with h={h!r} s")
+        return np.array([pg, omega])
 
     def update_discrete(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         if x[0] < 0.0:

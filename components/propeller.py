@@ -109,7 +109,9 @@ class Propeller(Subsystem):
     feedthrough = {"P_shaft": ("v_air",), "P_ideal": ("v_air",),
                    "P_electric": ("voltage_cmd",), "current": ("voltage_cmd",),
                    "torque": ("voltage_cmd",)}
-    max_step = 1e-3
+    #: speed time constant ~0.9 s (|lambda| = 1.3 1/s on the default run): RK4 at 10 ms
+    max_step = 1e-2
+    scalar_state = True  # derivatives index x and u element-wise
 
     def initial_state(self) -> np.ndarray:
         return np.array([self.params.omega0])

@@ -21,9 +21,11 @@ same whatever the step.  The generators' states are the subsystem's extra state
 (:meth:`Sensors.get_extra_state`), deep-copied by the FMU on get/set FMU state, so a
 rollback reproduces the same noise.
 
-Samples are taken in :meth:`update_discrete`, after each internal sub-step, with the inputs
-held over the communication step (zero-order hold): a sample at ``t`` sees the truth of
-the last communication point (one macro-step of transport delay).
+Samples are taken in :meth:`update_discrete`, once at the end of each communication step
+(``max_step = inf``), with the inputs held over the step (zero-order hold): every sample
+index passed in the step is drawn and the last one is held, and a sample at ``t`` sees the
+truth of the last communication point (one macro-step of transport delay).  This equals
+sampling at 1 ms sub-steps (the former scheme) exactly.
 """
 from __future__ import annotations
 
@@ -79,7 +81,7 @@ def _sensor_fields():
         ns[f"{name}_sigma"] = param(sigma, unit, src, low=0.0, doc=f"white-noise standard deviation of {name}_meas")
         ann[f"{name}_rate"] = float
         ns[f"{name}_rate"] = param(rate, "Hz", src, low=0.0, low_open=True, high=1000.0,
-                                   doc=f"sample rate of {name}_meas (<= 1/max_step = 1 kHz)")
+                                   doc=f"sample rate of {name}_meas (<= 1 kHz)")
         ann[f"{name}_dropout_start"] = float
         ns[f"{name}_dropout_start"] = param(-1.0, "s", "assumption: no dropout unless a scenario sets one",
                                             doc=f"start of the {name} dropout (none if end <= start)")
@@ -125,6 +127,10 @@ class Sensors(Subsystem):
     """Seeded, sampled, noisy measurements of the truth with dropouts."""
 
     params_class = SensorParams
+    continuous = False  # sample-and-hold only: no Runge-Kutta stages
+    #: one update per communication step: the inputs are held over it, and every sample
+    #: index passed in it is drawn (the last one held), so sub-steps would change nothing
+    max_step = math.inf
     states = (tuple(Signal(f"{n}_hold", _UNITS[n], f"held sample of {n}") for n in SENSOR_NAMES)
               + tuple(Signal(f"{n}_ok", "1", f"validity of the held {n} sample") for n in SENSOR_NAMES)
               + tuple(Signal(f"{n}_k", "1", f"index of the last {n} sample", -1.0) for n in SENSOR_NAMES)

@@ -227,13 +227,20 @@ def compaction_resistance(z, B: float, k_p: float, m_m: float, D_h: float):
 
     Negative sinkage gives 0.
     """
-    z = np.maximum(z, 0.0)
+    z = max(float(z), 0.0) if isinstance(z, (float, int)) else np.maximum(z, 0.0)
     # P1 Eq. 6: R_c = 2B (k_p z^2/2 + 4 m_m z^3 / (3 D_htc))
     return 2.0 * B * (0.5 * k_p * z * z + 4.0 * m_m * z ** 3 / (3.0 * D_h))
 
 
 def _series(x, coeffs):
     out = np.zeros_like(x)
+    for cf in reversed(coeffs):
+        out = out * x + cf
+    return out
+
+
+def _series_scalar(x: float, coeffs) -> float:
+    out = 0.0
     for cf in reversed(coeffs):
         out = out * x + cf
     return out
@@ -257,6 +264,13 @@ def traction_bracket_peak(x):
     Maximum 0.8112 at x = 1.793 (the notes print 0.8105); :math:`\\beta \\approx e x / 2` for small x (a series is used for
     x < 0.01, so x = 0 gives 0 without a division by zero).  Defined for x >= 0.
     """
+    if isinstance(x, (float, int)):  # scalar fast path (the FMU's once-per-step call)
+        x = float(x)
+        if x < _X_SMALL:
+            # series: e * (x/2 - x^2/3 + x^3/8 - ...)
+            return math.e * x * _series_scalar(x, _PEAK_SERIES)
+        # P1 Eq. 5 bracket: K_w/(iL) e - (1 + K_w/(iL)) exp(1 - iL/K_w)
+        return (math.e / x) * (-math.expm1(-x) - x * math.exp(-x))
     x = np.asarray(x, dtype=float)
     small = x < _X_SMALL
     xs = np.where(small, 1.0, x)
@@ -275,6 +289,12 @@ def traction_bracket_janosi(x):
 
     0 at x = 0 (series x/2 - x^2/6 + ... for x < 0.01), tends to 1 for x -> infinity.
     """
+    if isinstance(x, (float, int)):  # scalar fast path
+        x = float(x)
+        if x < _X_SMALL:
+            return x * _series_scalar(x, _JANOSI_SERIES)
+        # Janosi-Hanamoto: 1 - (K/(iL)) (1 - exp(-iL/K))
+        return 1.0 + math.expm1(-x) / x
     x = np.asarray(x, dtype=float)
     small = x < _X_SMALL
     xs = np.where(small, 1.0, x)
@@ -302,7 +322,7 @@ def contact_length(z, L_YZ: float, theta: float, R_rs: float):
     ``theta`` in degrees; negative sinkage counts as 0 (then L = L_YZ + R_rs sin theta).
     """
     th = math.radians(theta)
-    z = np.maximum(z, 0.0)
+    z = max(float(z), 0.0) if isinstance(z, (float, int)) else np.maximum(z, 0.0)
     # P1 Eq. 5: L_XY = z / sin(theta)
     L_XY = z / math.sin(th)
     # P1 Eq. 5: L = L_XY cos(theta) + L_YZ + R_rs sin(theta)
@@ -327,9 +347,12 @@ def internal_resistance(W_t, v):
     v : float
         Ground speed [m/s] (its magnitude is used).
     """
-    W_t = np.maximum(W_t, 0.0)
+    if isinstance(W_t, (float, int)) and isinstance(v, (float, int)):
+        W_t, v = max(float(W_t), 0.0), abs(float(v))
+    else:
+        W_t, v = np.maximum(W_t, 0.0), np.abs(v)
     # P1 Eq. 7: R_in = (W - W_v(ac)) / (1000 g) * (222 + 3 v), v in km/h
-    return W_t / (1000.0 * G) * (222.0 + 3.0 * 3.6 * np.abs(v))
+    return W_t / (1000.0 * G) * (222.0 + 3.0 * 3.6 * v)
 
 
 def cushion_drag(F_cushion, phi: float):
@@ -337,8 +360,9 @@ def cushion_drag(F_cushion, phi: float):
 
     ``F_cushion`` = p'_o A_C [N] (negative counts as 0), ``phi`` in degrees.
     """
+    F = max(float(F_cushion), 0.0) if isinstance(F_cushion, (float, int)) else np.maximum(F_cushion, 0.0)
     # P1 Eq. 8: R_drag = p'_o A_C tan(phi)
-    return np.maximum(F_cushion, 0.0) * math.tan(math.radians(phi))
+    return F * math.tan(math.radians(phi))
 
 
 def vehicle_ground_pressure(W: float, A_t: float = 0.508, A_C: float = 0.544) -> float:
@@ -355,6 +379,13 @@ def gross_traction(slip, shear_cap, L, K_w: float, law: int = 0):
 
     .. math:: F_t = \\operatorname{sgn}(i)\\,(A_t c + W_t\\tan\\varphi)\\,\\beta(|i| L / K_w)
     """
+    if isinstance(slip, (float, int)) and isinstance(shear_cap, (float, int)) and isinstance(L, (float, int)):
+        slip = float(slip)
+        if math.isnan(slip):
+            return math.nan
+        sgn = (slip > 0.0) - (slip < 0.0)
+        # P1 Eq. 5 with x = i L / K_w; sgn(i) makes braking (i < 0) give a retarding force
+        return sgn * shear_cap * traction_bracket(abs(slip) * L / K_w, law)
     # P1 Eq. 5 with x = i L / K_w; sgn(i) makes braking (i < 0) give a retarding force
     return np.sign(slip) * shear_cap * traction_bracket(np.abs(slip) * L / K_w, law)
 
@@ -468,8 +499,10 @@ class Terrain(Subsystem):
         "K_w_local": ("x",),
         "slip_effective": ("z", "slip"),  # z: transient mode; slip: memoryless mode
     }
-    #: the shear state relaxes with L/|v_track| >= 0.3 s: 1 ms sub-steps are plenty
-    max_step = 1e-3
+    #: the shear state relaxes with L/|v_track| >= 0.3 s (|lambda| <= 3.3 1/s; 2.4 1/s
+    #: measured on the default run): RK4 at 10 ms has |lambda| dt <= 0.033
+    max_step = 1e-2
+    scalar_state = True  # derivatives index x and u element-wise
 
     def __init__(self, params: TerrainParams | None = None):
         super().__init__(params)

@@ -186,7 +186,11 @@ class VehicleBody(Subsystem):
         "F_zr": ("F_traction", "R_motion", "T_prop", "F_lift"),
         "R_applied": ("F_traction", "R_motion", "T_prop"),
     }
-    max_step = 1e-3
+    #: own-state eigenvalues with the inputs held: -k_s/c_s = -20 1/s (plate) and, near
+    #: rest, -R/(M v_eps) (stick regularisation, > -60 1/s for R < 1 kN): RK4 at 10 ms has
+    #: |lambda| dt <= 0.6 (stability limit 2.78)
+    max_step = 1e-2
+    scalar_state = True  # derivatives index x and u element-wise
 
     def initial_state(self) -> np.ndarray:
         p = self.params

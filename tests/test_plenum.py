@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.integrate import solve_ivp
 import pytest
 from fmpy.validation import validate_fmu
 
@@ -153,10 +154,19 @@ def test_pressure_never_negative_decay_by_leakage():
     assert xs[-1, 0] < 1.0
 
 
+def _radau_reference(model, u, times):
+    """The same derivatives integrated by scipy's Radau at rtol 1e-11 (independent reference)."""
+    sol = solve_ivp(lambda t, x: model.derivatives(t, x, u), (times[0], times[-1]), model.initial_state(),
+                    method="Radau", rtol=1e-11, atol=1e-9, t_eval=times)
+    return sol.y.T
+
+
 @pytest.mark.parametrize("h", [1e-3, 2e-3, 5e-3, 1e-2, 2e-2])
-def test_rk4_stable_at_macro_steps_up_to_20ms(h):
-    """Spin-up from ambient at full speed: first-order pressure response, monotone, no
-    overshoot, and the same trajectory at every macro step (internal step 2e-4 s)."""
+def test_stable_and_accurate_at_macro_steps_up_to_20ms(h):
+    """Spin-up from ambient at full speed (pressure eigenvalue down to -7.6e3 1/s): monotone,
+    no overshoot, the Eq. 11 steady state, and within 0.5 Pa (of ~3 kPa) of a Radau
+    solution at every macro step (exponential Rosenbrock-Euler with error-controlled
+    sub-steps)."""
     par = PlenumParams(omega_fan0=300.0)
     model = Plenum(par)
     u = np.array([300.0, 0.0, 0.0])
@@ -165,8 +175,28 @@ def test_rk4_stable_at_macro_steps_up_to_20ms(h):
     assert np.all(np.diff(xs[:, 0]) >= 0.0)
     assert np.all(xs[:, 0] <= p_ss * (1 + 1e-12))
     assert xs[-1, 0] == pytest.approx(p_ss, rel=1e-9)
-    ref = _run(model, u, 0.2, 0.02)
-    assert xs[:: int(round(0.02 / h)), 0] == pytest.approx(ref[:, 0], rel=1e-9, abs=1e-9)
+    times = np.arange(len(xs)) * h
+    ref = _radau_reference(model, u, times)
+    np.testing.assert_allclose(xs[:, 0], ref[:, 0], rtol=0.0, atol=0.5,
+                               err_msg=f"pressure vs Radau, macro step {h}")
+    np.testing.assert_allclose(xs[:, 1], ref[:, 1], rtol=1e-9, atol=1e-9,
+                               err_msg=f"fan speed vs Radau (exact lag), macro step {h}")
+
+
+def test_accurate_on_a_heaving_plate():
+    """The reference case's heave and fan-command step: within 1 Pa of Radau at 10 ms."""
+    model, times, inputs = reference_case()
+    x = model.initial_state()
+    worst = 0.0
+    for k in range(len(times) - 1):
+        u = inputs[k]
+        x = model.advance(times[k], times[k + 1] - times[k], x, u)
+        sol = solve_ivp(lambda t, xx: model.derivatives(t, xx, u), (times[k], times[k + 1]),
+                        ref if k else model.initial_state(), method="Radau", rtol=1e-11, atol=1e-9)
+        ref = sol.y[:, -1]
+        worst = max(worst, abs(x[0] - ref[0]))
+        x = ref  # one-step (local) comparison: restart both from the reference
+    assert worst <= 1.0, f"local pressure error {worst:.3g} Pa above 1 Pa"
 
 
 def test_stable_with_heave_and_fan_stall():
