@@ -35,6 +35,7 @@ from __future__ import annotations
 import copy
 import ctypes
 import math
+import operator
 import pickle
 import sys
 import traceback
@@ -92,6 +93,10 @@ class SubsystemSlave(Fmi2Slave):
         self._initialized = False
         self._failed: str | None = None  # why the instance cannot step (logged once)
         self._units: dict[str, str] = {}
+        # fast paths of fmi2GetReal/fmi2SetReal: value-reference tuple -> compiled accessor
+        self._get_cache: dict[tuple[int, ...], Any] = {}
+        self._set_cache: dict[tuple[int, ...], Any] = {}
+        self._vr_io: dict[int, tuple[str, int]] = {}
 
         for name, info in self._info.items():
             self._register_parameter(name, info)
@@ -102,12 +107,14 @@ class SubsystemSlave(Fmi2Slave):
                 start=float(sig.start), description=f"{sig.description} [{sig.unit}]",
                 getter=lambda i=i: float(self._u[i]), setter=lambda v, i=i: self._set_input(i, v)),
                 nested=False)
+            self._vr_io[len(self.vars) - 1] = ("u", i)
         for i, sig in enumerate(cls.outputs):
             self._units[sig.name] = sig.unit
             self.register_variable(Real(
                 sig.name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                 initial=Fmi2Initial.exact, description=f"{sig.description} [{sig.unit}]",
                 getter=lambda i=i: self._output(i)), nested=False)
+            self._vr_io[len(self.vars) - 1] = ("y", i)
 
     # -- variables -------------------------------------------------------------------
     def _register_parameter(self, name: str, info: Any) -> None:
@@ -132,16 +139,67 @@ class SubsystemSlave(Fmi2Slave):
         self._u[i] = value
         self._y_dirty = True
 
+    def _refresh_outputs(self) -> bool:
+        """Re-evaluate the outputs after an input changed; False (logged) if they cannot be."""
+        try:
+            self._y = self._model.outputs_of(self._t, self._x, self._u)
+        except Exception as exc:  # never escape (see exit_initialization_mode): NaN + log
+            self.log(f"{self.instance_name}: outputs cannot be evaluated at t={self._t!r} s: "
+                     f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+            return False
+        self._y_dirty = False
+        return True
+
     def _output(self, i: int) -> float:
-        if self._y_dirty:
-            try:
-                self._y = self._model.outputs_of(self._t, self._x, self._u)
-            except Exception as exc:  # never escape (see exit_initialization_mode): NaN + log
-                self.log(f"{self.instance_name}: outputs cannot be evaluated at t={self._t!r} s: "
-                         f"{type(exc).__name__}: {exc}", Fmi2Status.error)
-                return math.nan
-            self._y_dirty = False
+        if self._y_dirty and not self._refresh_outputs():
+            return math.nan
         return float(self._y[i])
+
+    # -- fast fmi2GetReal / fmi2SetReal ---------------------------------------------------
+    # pythonfmu's generic get_real/set_real call one Python getter/setter per variable
+    # after an isinstance check; a master exchanges the same groups of value references
+    # every step, so each group is compiled once into a C-level gather (operator.itemgetter)
+    # over the outputs or an index list into the inputs.  Anything else (parameters, mixed
+    # groups) takes pythonfmu's path, with its behaviour.
+    _CACHE_MAX = 256
+
+    def get_real(self, vrs):
+        key = tuple(vrs)
+        get = self._get_cache.get(key)
+        if get is None:
+            get = self._compile_get(key)
+            if len(self._get_cache) < self._CACHE_MAX:
+                self._get_cache[key] = get
+        return get()
+
+    def _compile_get(self, key: tuple[int, ...]):
+        io = [self._vr_io.get(vr) for vr in key]
+        if not key or any(k is None or k[0] != "y" for k in io):
+            return lambda: Fmi2Slave.get_real(self, list(key))
+        n = len(key)
+        gather = operator.itemgetter(*[k[1] for k in io])
+
+        def get() -> list[float]:
+            if self._y_dirty and not self._refresh_outputs():
+                return [math.nan] * n
+            y = self._y.tolist()
+            return [gather(y)] if n == 1 else list(gather(y))
+        return get
+
+    def set_real(self, vrs, values):
+        key = tuple(vrs)
+        idx = self._set_cache.get(key)
+        if idx is None:
+            io = [self._vr_io.get(vr) for vr in key]
+            idx = [k[1] for k in io] if key and all(k is not None and k[0] == "u" for k in io) else False
+            if len(self._set_cache) < self._CACHE_MAX:
+                self._set_cache[key] = idx
+        if idx is False:
+            return Fmi2Slave.set_real(self, vrs, values)
+        u = self._u
+        for i, v in zip(idx, values):
+            u[i] = v
+        self._y_dirty = True
 
     # -- FMI calls ---------------------------------------------------------------------
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None):
