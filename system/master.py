@@ -591,7 +591,7 @@ class Master:
         """The exchange as few batched FMI calls: a topological order of the port graph
         (restricted to the components in ``due``) that groups the inputs/outputs of one
         component into one ``fmi2SetReal``/``fmi2GetReal`` whenever the dependencies allow.
-        Ops ``(is_input, component, RealPort, sources or keys, keys)``.  None (per-variable
+        Ops ``(is_input, component, RealPort, itemgetter of the sources or keys, keys)``.  None (per-variable
         path) with algebraic loops or non-Real variables."""
         if self.loops:
             return None
@@ -643,30 +643,60 @@ class Master:
         for inp, c, keys in groups:
             inst = self.instances[c]
             port = inst.port([v for _, v in keys])
-            plan.append((inp, c, port, [self.src_of[k] for k in keys] if inp else keys, keys))
+            # inputs: an itemgetter of the source keys (C-level gather from the published values)
+            plan.append((inp, c, port, operator.itemgetter(*[self.src_of[k] for k in keys]) if inp else keys,
+                         keys))
         return plan
 
+    def _component_ports(self) -> dict[str, tuple[list | None, list]] | None:
+        """Per component, the Gauss-Seidel exchange as two batched plan ops: its connected
+        inputs (one ``fmi2SetReal``; None if it has none) and all its outputs (one
+        ``fmi2GetReal``).  None (per-variable path) with algebraic loops or non-Real ports."""
+        if self.loops:
+            return None
+        out: dict[str, tuple[list | None, list]] = {}
+        for c in self.names:
+            fmu = self.fmus[c]
+            in_keys = [(c, v.name) for v in fmu.inputs if (c, v.name) in self.src_of]
+            out_keys = [(c, v.name) for v in fmu.outputs]
+            if any(fmu.variables[k[1]].type != "Real" for k in in_keys + out_keys):
+                return None
+            inst = self.instances[c]
+            op_in = [(True, c, inst.port([k[1] for k in in_keys]),
+                      operator.itemgetter(*[self.src_of[k] for k in in_keys]), in_keys)] if in_keys else None
+            op_out = [(False, c, inst.port([k[1] for k in out_keys]), out_keys, out_keys)]
+            out[c] = (op_in, op_out)
+        return out
+
     def _run_plan(self, plan: list, t: float) -> None:
+        """Run batched exchange ops (see :meth:`_exchange_plan`): the value moves are
+        C-level (``operator.itemgetter``, ``dict.update``), and the finiteness of a whole
+        port is checked through its sum (finite values whose sum overflows are then
+        checked one by one)."""
         pub, now, check = self.published, self.inputs_now, self.check_finite
-        isfinite = math.isfinite
         insts = self.instances
         for inp, c, port, refs, keys in plan:
             vals = port.values
+            n = port.n
             if inp:
-                for i, src in enumerate(refs):
-                    v = pub[src]
-                    vals[i] = v
-                    now[keys[i]] = v
+                got = refs(pub)
+                if n == 1:
+                    vals[0] = got
+                    now[keys[0]] = got
+                else:
+                    vals[:n] = got
+                    now.update(zip(keys, got))
                 insts[c].set_port(port, t)
             else:
                 insts[c].get_port(port, t)
-                for i, key in enumerate(keys):
-                    v = vals[i]
-                    if check and not isfinite(v):
-                        raise SimulationError(f"FMU {c!r}: output {key[1]} = {v!r} is not finite at "
-                                              f"t={t!r} s", component=c, time=t, detail=key[1],
-                                              log=list(insts[c].log))
-                    pub[key] = v
+                got = vals[:n]
+                if check and not math.isfinite(sum(got)):
+                    for key, v in zip(keys, got):
+                        if not math.isfinite(v):
+                            raise SimulationError(f"FMU {c!r}: output {key[1]} = {v!r} is not finite at "
+                                                  f"t={t!r} s", component=c, time=t, detail=key[1],
+                                                  log=list(insts[c].log))
+                pub.update(zip(keys, got))
 
     def _do_step(self, name: str, t: float, h: float, *, discard_ok: bool = False) -> bool:
         """fmi2DoStep with timing and counting.  Error/Fatal (and Discard unless
@@ -822,6 +852,7 @@ class Master:
         cond = self.stop_condition
         if isinstance(cond, StopCondition):
             ckey = tuple(split_name(cond.variable))
+        ports = self._component_ports() if self.algorithm != "jacobi" else None
         res.status = "running"
         k = 0
         while True:
@@ -857,6 +888,15 @@ class Master:
                 t1 = start + (k + 1) * h
                 stepped_loop = False
                 for n in order:
+                    if ports is not None:
+                        # batched: one fmi2SetReal of the connected inputs, the step, one
+                        # fmi2GetReal of all outputs (same values as the per-variable path)
+                        op_in, op_out = ports[n]
+                        if op_in is not None:
+                            self._run_plan(op_in, t)
+                        self._do_step(n, t, h)
+                        self._run_plan(op_out, t1)
+                        continue
                     if n in self.loop_components:
                         if not stepped_loop:
                             self._set_inputs(self.loop_components, t)

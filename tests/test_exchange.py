@@ -1,0 +1,55 @@
+"""The batched exchange (one fmi2SetReal/fmi2GetReal per port group) gives exactly the
+results of the per-variable exchange, for Jacobi and Gauss-Seidel, on the default system
+with sensors and estimator (every recorded column, bit for bit)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from heactv.system.default_system import default_system
+from heactv.system.master import Master
+
+
+class _PerVariableMaster(Master):
+    """The exchange one fmi2SetReal/fmi2GetReal per variable (the path before batching)."""
+
+    def _exchange_plan(self, due):
+        return None
+
+    def _component_ports(self):
+        return None
+
+
+@pytest.fixture(scope="module")
+def system():
+    return default_system(estimation=True)
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_batched_exchange_is_bit_identical(system, algorithm):
+    kw = dict(step=0.01, stop_time=1.0, algorithm=algorithm, keep_in_memory=True, stop_condition=None)
+    fast = Master(system, **kw).run()
+    slow = _PerVariableMaster(system, **kw).run()
+    assert fast.status == slow.status == "completed", (fast.reason, slow.reason)
+    assert fast.columns == slow.columns
+    for name in fast.columns:
+        np.testing.assert_array_equal(fast.column(name), slow.column(name),
+                                      err_msg=f"{algorithm}: column {name}")
+
+
+def test_batched_ports_are_used(system):
+    """The Gauss-Seidel loop runs on the batched ports here (not the per-variable path):
+    one input op per component with connected inputs, together covering every connection."""
+    seen = {}
+
+    class _Spy(Master):
+        def _component_ports(self):
+            seen["ports"] = super()._component_ports()
+            return seen["ports"]
+
+    _Spy(system, step=0.01, stop_time=0.05, algorithm="gauss-seidel", keep_in_memory=False,
+         stop_condition=None).run()
+    ports = seen["ports"]
+    assert ports is not None and set(ports) == set(system.components)
+    n_in = sum(len(op_in[0][4]) for op_in, _ in ports.values() if op_in is not None)
+    assert n_in == len(system.connections), f"{n_in} batched inputs for {len(system.connections)} connections"
