@@ -235,7 +235,7 @@ def reading(results: dict) -> str:
     ej = runs["jacobi"][hmax]["errors"]["vehicle.v"]
     if ej["max_abs"] > 0.5 * scale_v:
         parts.append(f"Jacobi at {steps[-1] * 1e3:g} ms breaks down (speed error {ej['max_abs']:.2f} m/s, largest at "
-                     f"t = {ej.get('t_max', float('nan')):.2f} s): the current 10 ms Jacobi default is only a factor 2 "
+                     f"t = {ej.get('t_max', float('nan')):.2f} s): Jacobi at 10 ms is only a factor 2 "
                      "from that limit; Gauss-Seidel at the same step stays accurate.")
     if "0.01" in runs["jacobi"]:
         zj = runs["jacobi"]["0.01"]["errors"]["vehicle.z"]["max_abs"]
@@ -245,8 +245,7 @@ def reading(results: dict) -> str:
                          "Jacobi's while its speed and pressure errors are smaller.")
     parts.append("\nThe default scenario runs Gauss-Seidel at 10 ms (system metadata `algorithm` in "
                  "`heactv.system.default_system`).  The error-controlled variable step "
-                 "(`heactv run --algorithm adaptive --tolerance TOL`) is studied in "
-                 "[accuracy_adaptive.md](accuracy_adaptive.md).")
+                 "(`heactv run --algorithm adaptive --tolerance TOL`) is in the next section.")
     return "\n".join(parts)
 
 
@@ -263,7 +262,7 @@ def write_doc(results: dict, path: Path, figure: Path) -> None:
     tol = (f"max abs error <= {100 * TOL_MAX:g} % and RMS <= {100 * TOL_RMS:g} % of max |reference| ("
            + ", ".join(f"{QUANTITIES[q][0]} {v:.4g} {QUANTITIES[q][1]}" for q, v in rec["scale"].items()) + ")")
     cur = results["runs"]["jacobi"].get("0.01")
-    cur_text = ("At the current default (Jacobi, 10 ms): " + ", ".join(
+    cur_text = ("Jacobi at 10 ms (the default before this study): " + ", ".join(
         f"{QUANTITIES[q][0]} {cur['errors'][q]['max_abs']:.3g} {QUANTITIES[q][1]} max (RMS {cur['errors'][q]['rms']:.3g})"
         for q in QUANTITIES) + ".") if cur else ""
     owl = results.get("orders_without_largest") or {}
@@ -319,8 +318,36 @@ Tolerance: {tol}.  Largest step of the study that meets it: {rec_text}
 
 {reading(results)}
 """
+    # the adaptive-step section is written by benchmarks/adaptive_study.py: keep it
+    old = path.read_text() if path.exists() else ""
+    block = adaptive_block(old) or (f"{ADAPTIVE_BEGIN}\n## Error-controlled variable step\n\n"
+                                    "Not generated yet: run `python -m benchmarks.adaptive_study --out docs`."
+                                    f"\n{ADAPTIVE_END}")
+    text = text.rstrip("\n") + "\n\n" + block + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
+
+
+#: markers of the section of docs/accuracy.md that benchmarks/adaptive_study.py writes
+ADAPTIVE_BEGIN = "<!-- adaptive-study:begin (written by benchmarks/adaptive_study.py) -->"
+ADAPTIVE_END = "<!-- adaptive-study:end -->"
+
+
+def adaptive_block(text: str) -> str | None:
+    """The adaptive-study section of a docs/accuracy.md text (markers included), or None."""
+    a, b = text.find(ADAPTIVE_BEGIN), text.find(ADAPTIVE_END)
+    if a < 0 or b < a:
+        return None
+    return text[a:b + len(ADAPTIVE_END)]
+
+
+def replace_adaptive_block(text: str, section: str) -> str:
+    """``text`` with its adaptive-study section replaced by ``section`` (appended if absent)."""
+    block = f"{ADAPTIVE_BEGIN}\n{section.strip()}\n{ADAPTIVE_END}"
+    old = adaptive_block(text)
+    if old is None:
+        return text.rstrip("\n") + "\n\n" + block + "\n"
+    return text.replace(old, block)
 
 
 def add_parser(sub) -> None:
