@@ -3,20 +3,26 @@
 Figures (docs/performance.md has the definitions, the targets and the recorded numbers):
 
 * ``master_overhead_ratio``: time per macro-step of our master's stepping loop on the
-  plain default system divided by that of the bare FMI calls the step needs (each FMU's
+  plain default system (Jacobi) divided by that of the minimal bare FMI calls (each FMU's
   fmi2SetReal of its connected inputs, fmi2DoStep, fmi2GetReal of its outputs, with
   preallocated buffers, in a tight loop, same FMU instances kind, same step).  Target <= 1.25.
+  ``master_logic_ratio``: the same loop divided by the *same-calls floor*, the FMI call
+  sequence our loop makes in one step (with the re-reads of direct-feedthrough outputs after
+  their inputs change) recorded and replayed raw: the cost of the master's own logic.
+  ``*_gauss_seidel``: both for Gauss-Seidel (the default scenario's algorithm).
 * ``libcosim_speed_ratio``: libcosim's stepping time on the same .ssp and step divided by
   ours.  libcosim runs in a child process (it unloads FMUs); both are timed around the
   stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master._run_loop`).
   Target >= 1.5.
 * ``realtime_factor``: simulated time / wall time of the default scenario (plain system)
   at the default step (whole run: instantiate, initialize, step).  Target >= 50.  Also
-  with the quasi-static plenum FMU (``plenum_qs``) in place of the dynamic one.
+  ``realtime_factor_default_scenario`` (the run of ``heactv run``: sensors, estimator,
+  Gauss-Seidel) and with the quasi-static plenum FMU (``plenum_qs``) in place of the
+  dynamic one.
 * ``cosim_vs_monolithic_ratio``: our co-simulation wall time / the monolithic reference's
   (:class:`heactv.system.monolithic.MonolithicSystem`), same horizon and output step.
 * ``estimator_step_us``: one sample of the estimator filter (predict + the updates).
-* ``sweep_speedup_2_workers``: a 16-run sweep with 1 worker process vs 2 (wall time of
+* ``sweep_speedup_2_workers``: a 16-run sweep (10 s runs) with 1 worker process vs 2 (wall time of
   :func:`heactv.system.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
   run_tasks starting its own cluster, worker start and FMU extraction included).  Target >= 1.7.
 """
@@ -113,6 +119,59 @@ class _BareMaster(Master):
         self.result.status, self.result.steps = "completed", n_steps
 
 
+class _SameCallsFloorMaster(Master):
+    """The FMI calls our loop makes in one step, recorded and replayed raw: the step's
+    fmi2SetReal/fmi2DoStep/fmi2GetReal sequence (with the re-reads of the direct-feedthrough
+    outputs after their inputs change, which the minimal floor of :class:`_BareMaster`
+    skips), same ports, no master logic.  Our loop / this = the master's own logic."""
+    loop_time = 0.0
+
+    def _run_loop(self, observers, rec_keys):
+        calls: list[Any] = []
+        saved = {}
+        for inst in self.instances.values():
+            saved[inst.name] = (inst.set_port, inst.get_port, inst.do_step)
+
+            def sp(port, time=None, inst=inst, f=inst.set_port):
+                calls.append((inst._setReal, inst.component, port.vrs, port.n, port.values))
+                return f(port, time)
+
+            def gp(port, time=None, inst=inst, f=inst.get_port):
+                calls.append((inst._getReal, inst.component, port.vrs, port.n, port.values))
+                return f(port, time)
+
+            def ds(t, h, inst=inst, f=inst.do_step):
+                calls.append((inst._doStep, inst.component, None, None, None))
+                return f(t, h)
+            inst.set_port, inst.get_port, inst.do_step = sp, gp, ds
+        marks: list[int] = []
+        record = self._record
+        self._record = lambda obs, t, keys: (marks.append(len(calls)), record(obs, t, keys))
+        n_steps = self.n_steps
+        self.n_steps = 3   # the loop's own iterations 0, 1, 2; iteration 1 is the steady pattern
+        try:
+            super()._run_loop(observers, rec_keys)
+        finally:
+            self.n_steps = n_steps
+            self._record = record
+            for inst in self.instances.values():
+                inst.set_port, inst.get_port, inst.do_step = saved[inst.name]
+        step_calls = calls[marks[1]:marks[2]]
+        h, start = self.h, self.start
+        t0 = time.perf_counter()
+        for k in range(3, n_steps):
+            t = start + k * h
+            for fn, comp, vrs, nv, vals in step_calls:
+                if vrs is None:
+                    fn(comp, t, h, 1)
+                else:
+                    fn(comp, vrs, nv, vals)
+        self.loop_time = time.perf_counter() - t0
+        self.steps_timed = n_steps - 3
+        self.calls_per_step = len(step_calls)
+        self.result.status, self.result.steps = "completed", n_steps
+
+
 class _UnbatchedMaster(_TimedMaster):
     """The master before the batched exchange (one fmi2Get/SetReal per variable)."""
 
@@ -121,25 +180,42 @@ class _UnbatchedMaster(_TimedMaster):
 
 
 def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
-    ours, bare, unbatched = [], [], []
+    """Per algorithm (Jacobi: the figure of record; Gauss-Seidel: the default scenario's):
+    our loop vs the minimal floor (one set/doStep/get per FMU) and vs the same-calls floor."""
     Master(system, step=step, stop_time=10 * step, keep_in_memory=False).run()   # warm-up (imports, caches)
-    for _ in range(repeats):   # alternate, keep the best of each (least disturbed)
-        m = _TimedMaster(system, step=step, stop_time=n * step, keep_in_memory=False)
-        m.run()
-        ours.append(m.loop_time / n)
-        b = _BareMaster(system, step=step, stop_time=n * step, keep_in_memory=False)
-        b.run()
-        bare.append(b.loop_time / n)
-        u = _UnbatchedMaster(system, step=step, stop_time=n * step, keep_in_memory=False)
-        u.run()
-        unbatched.append(u.loop_time / n)
+    out: dict[str, Any] = {}
+    for alg, suffix in (("jacobi", ""), ("gauss-seidel", "_gauss_seidel")):
+        ours, bare, same, unbatched = [], [], [], []
+        kw = dict(step=step, stop_time=n * step, keep_in_memory=False, algorithm=alg)
+        calls = None
+        for _ in range(repeats):   # alternate, keep the best of each (least disturbed)
+            m = _TimedMaster(system, **kw)
+            m.run()
+            ours.append(m.loop_time / n)
+            b = _BareMaster(system, **kw)
+            b.run()
+            bare.append(b.loop_time / n)
+            f = _SameCallsFloorMaster(system, **kw)
+            f.run()
+            same.append(f.loop_time / f.steps_timed)
+            calls = f.calls_per_step
+            if alg == "jacobi":
+                u = _UnbatchedMaster(system, **kw)
+                u.run()
+                unbatched.append(u.loop_time / n)
+        out.update({f"master_overhead_ratio{suffix}": min(ours) / min(bare),
+                    f"ours_step_ms{suffix}": min(ours) * 1e3, f"bare_step_ms{suffix}": min(bare) * 1e3,
+                    f"master_logic_ratio{suffix}": min(ours) / min(same),
+                    f"same_calls_floor_step_ms{suffix}": min(same) * 1e3,
+                    f"fmi_calls_per_step{suffix}": calls})
+        if unbatched:
+            out["master_overhead_ratio_unbatched_exchange"] = min(unbatched) / min(bare)
+            out["unbatched_step_ms"] = min(unbatched) * 1e3
     rec = _TimedMaster(system, step=step, stop_time=n * step)   # with in-memory recording of every output
     rec.run()
-    return {"master_overhead_ratio": min(ours) / min(bare), "ours_step_ms": min(ours) * 1e3,
-            "bare_step_ms": min(bare) * 1e3, "ours_recording_step_ms": rec.loop_time / n * 1e3,
-            "master_overhead_ratio_recording": (rec.loop_time / n) / min(bare),
-            "master_overhead_ratio_unbatched_exchange": min(unbatched) / min(bare),
-            "unbatched_step_ms": min(unbatched) * 1e3}
+    out["ours_recording_step_ms"] = rec.loop_time / n * 1e3
+    out["master_overhead_ratio_recording"] = (rec.loop_time / n) / (out["bare_step_ms"] * 1e-3)
+    return out
 
 
 _CHILD = r"""
@@ -192,6 +268,17 @@ def bench_realtime(system, horizon: float) -> dict[str, Any]:
            "realtime_wall_s": r.wall_time_s,
            "dostep_share": sum(r.dostep_time_s.values()) / r.wall_time_s,
            "dostep_s_per_fmu": {k: round(v, 4) for k, v in r.dostep_time_s.items()}}
+    try:
+        # the default scenario as `heactv run` runs it: sensors, estimator, Gauss-Seidel
+        from .default_system import default_system
+        full = default_system(estimation=True)
+        r3 = Master(full, step=step, stop_time=horizon, keep_in_memory=False,
+                    algorithm=full.metadata["algorithm"]).run()
+        out["realtime_factor_default_scenario"] = horizon / r3.wall_time_s
+        out["dostep_s_per_fmu_default_scenario"] = {k: round(v, 4) for k, v in r3.dostep_time_s.items()}
+    except Exception as exc:  # noqa: BLE001 - optional figure
+        out["realtime_factor_default_scenario"] = None
+        out["default_scenario_note"] = " ".join(str(exc).split())[:300]
     try:
         from .default_system import ensure_fmus
         qs = system.copy()
@@ -297,7 +384,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     log("estimator ...")
     out.update(bench_estimator(50 if quick else 2000))
     log("sweep ...")
-    out.update(bench_sweep(4 if quick else 16, 0.1 if quick else 2.0))
+    out.update(bench_sweep(4 if quick else 16, 0.1 if quick else 10.0))
     out["targets"] = {k: {"target": f"{op} {v:g}", "met": None if out.get(k) is None else
                           (out[k] <= v if op == "<=" else out[k] >= v)} for k, (op, v) in TARGETS.items()}
     return out
