@@ -1,4 +1,5 @@
-"""State estimator: filterpy 2.0.0 EKF or UKF for speed, slip, sinkage and accelerometer bias.
+"""State estimator: filterpy 2.0.0 EKF or UKF for speed, slip and accelerometer bias, with an
+interacting-multiple-model (IMM) Kalman filter for the sinkage.
 
 State ``x = [v, i, z, z_dot, b]`` (ground speed, track slip, sinkage, sinkage rate,
 accelerometer bias).  Discrete process model at the estimator period ``T`` with the
@@ -21,16 +22,38 @@ With GNSS lost, ``v`` and ``i`` enter only through the encoder's ratio ``v / (1 
 while ``v`` drifts with the bias-corrupted accelerometer: the slip becomes unobservable
 and ``slip_std`` grows.
 
+Sinkage.  The block ``[z, z_dot]`` is linear and decoupled from ``[v, i, b]`` (F, Q and the
+measurement Jacobians have no cross terms, P starts block-diagonal), so it can be estimated
+by its own filter without approximation.  ``sinkage_model = 0``: the block stays in the
+EKF/UKF with the single white-noise-acceleration model above.  ``sinkage_model = 1``
+(default): a filterpy ``IMMEstimator`` of two linear ``KalmanFilter`` on ``[z, z_dot]``, switching
+by a Markov chain per estimator period (``M[i, j]`` = P(model j at k+1 | model i at k))::
+
+    quiet       z_{k+1} = z_k + w_k, Var w = q_z_quiet T;  z_dot_{k+1} = 0     (sinkage at rest)
+    manoeuvre   z_{k+1} = z_k + T z_dot_k, z_dot_{k+1} = z_dot_k; Q = q_z_manoeuvre [T^3/3 T^2/2; T^2/2 T]
+    M = [[p_stay_quiet, 1 - p_stay_quiet], [1 - p_stay_manoeuvre, p_stay_manoeuvre]]
+
+Each estimator instant is one IMM epoch (mixing, prediction of both models, then the update
+with the ultrasonic sample or, without one, the mode probabilities ``mu = cbar``, i.e. every
+model's likelihood 1).  The IMM's combined ``[z, z_dot]`` and its covariance replace that
+block of the EKF/UKF after every instant, with zero cross-covariance, so ``x`` and ``P`` of
+the published filter stay the full 5-state estimate.  ``z_init = 1`` (default): the first
+valid ultrasonic sample initialises the sinkage (one-point initialisation: ``z = z_m``,
+``Var z = sigma_z^2``, ``z_dot = 0`` with ``Var z_dot = std_z_dot0^2``) instead of being an
+update of the prior ``z0``.
+
 The filter runs at its own rate: at every instant ``t_k = t0 + k T`` (``k = floor((t - t0)/T
 + eps)``) :meth:`Estimator.update_discrete` predicts (once per instant passed) and updates.
-A sensor's sample is "new" when that sensor's sample index ``floor((t - t0)/T_m + eps)``
-(its rate is a parameter here and must match the sensors' rate) has advanced since its last
-use.  Outputs: the estimates, their standard deviations ``sqrt(diag P)`` and the normalised
-innovation squared ``NIS = y^2 / S`` of the last update of each measurement.
+A sensor's sample is "new" when that sensor's sample index ``floor((t - t0 - input_delay)/T_m
++ eps)`` (its rate is a parameter here and must match the sensors' rate) has advanced since
+its last use.  Outputs: the estimates, their standard deviations ``sqrt(diag P)``, the
+normalised innovation squared ``NIS = y^2 / S`` of the last update of each measurement and
+the IMM's manoeuvre-model probability.
 
 The filter objects (all their arrays: x, P, F, Q, the priors/posteriors, K, y, S, and for the
-UKF the sigma points and weights) are the extra state: :meth:`get_extra_state` deep-copies
-them, :meth:`set_extra_state` restores them exactly.
+UKF the sigma points and weights; for the IMM mu, M, cbar, omega, likelihood, its combined
+estimates and every array of both sub-filters) are the extra state: :meth:`get_extra_state`
+deep-copies them, :meth:`set_extra_state` restores them exactly.
 """
 from __future__ import annotations
 
@@ -39,15 +62,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, MerweScaledSigmaPoints,
+                             UnscentedKalmanFilter)
 
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
 
-__all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB"]
+__all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB", "QUIET", "MANOEUVRE"]
 
 #: indices of the filter state
 IV, II, IZ, IZD, IB = 0, 1, 2, 3, 4
+#: indices of the IMM's sinkage models
+QUIET, MANOEUVRE = 0, 1
 _EPS = 1e-9
 _ONE_MINUS_I_MIN = 0.05  # keeps v/(r(1-i)) finite for any sigma point
 
@@ -91,11 +117,39 @@ class EstimatorParams(Parameters):
     q_slip: float = param(1e-4, "1/s", "assumption: slip changes by ~0.01 per sqrt(s) (terrain changes)",
                           low=0.0, low_open=True, doc="slip random-walk intensity")
     q_z: float = param(1e-4, "m2/s3", "assumption: sinkage rate changes by ~1 cm/s per sqrt(s)",
-                       low=0.0, low_open=True, doc="white-noise acceleration intensity of the sinkage")
+                       low=0.0, low_open=True, doc="white-noise acceleration intensity of the sinkage "
+                                                   "(sinkage_model 0)")
+    # sinkage: interacting multiple models (docs/estimation.md, "Sinkage: IMM")
+    sinkage_model: int = param(1, "1", "docs/estimation.md: the IMM follows the soft-patch steps without "
+                               "the single model's noise in between (tune() on the tuning seeds)",
+                               choices={0: "KF", 1: "IMM"},
+                               doc="sinkage block: one white-noise-acceleration model in the EKF/UKF (0) or "
+                                   "the IMM of a quiet and a manoeuvre model (1)")
+    q_z_quiet: float = param(3e-6, "m2/s", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+                             low=0.0, low_open=True,
+                             doc="IMM quiet model: random-walk intensity of z (z_dot = 0)")
+    q_z_manoeuvre: float = param(0.3, "m2/s3", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+                                 low=0.0, low_open=True,
+                                 doc="IMM manoeuvre model: white-noise acceleration intensity of z")
+    p_stay_quiet: float = param(0.998, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+                           low=0.0, high=1.0, low_open=True, high_open=True,
+                           doc="IMM: probability of staying in the quiet model over one estimator period")
+    p_stay_manoeuvre: float = param(0.95, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+                               low=0.0, high=1.0, low_open=True, high_open=True,
+                               doc="IMM: probability of staying in the manoeuvre model over one estimator "
+                                   "period")
+    mu_manoeuvre0: float = param(0.5, "1", "assumption: uninformative (the vehicle starts by sinking in)",
+                                 low=0.0, high=1.0, low_open=True, high_open=True,
+                                 doc="IMM: initial probability of the manoeuvre model")
+    z_init: int = param(1, "1", "Bar-Shalom, Li & Kirubarajan (2001): one-point initialisation from the "
+                        "first measurement", choices={0: "prior", 1: "first sample"},
+                        doc="sinkage initialisation: the prior z0, std_z0 (0) or the first valid ultrasonic "
+                            "sample, z = z_m with Var z = sigma_z^2 (1)")
     # initial estimate and its uncertainty
     v0: float = param(0.0, "m/s", "assumption: start at rest", doc="initial speed estimate")
     slip0: float = param(0.0, "1", "assumption", low=-0.5, high=0.9, doc="initial slip estimate")
-    z0: float = param(0.0, "m", "assumption: unknown sinkage", doc="initial sinkage estimate")
+    z0: float = param(0.0, "m", "assumption: unknown sinkage",
+                      doc="initial sinkage estimate (until the first valid ultrasonic sample with z_init 1)")
     std_v0: float = param(0.1, "m/s", "assumption", low=0.0, low_open=True, doc="initial std of v")
     std_slip0: float = param(0.05, "1", "assumption", low=0.0, low_open=True, doc="initial std of slip")
     std_z0: float = param(0.1, "m", "assumption", low=0.0, low_open=True, doc="initial std of z")
@@ -165,23 +219,80 @@ def _H_z(x: np.ndarray) -> np.ndarray:
 
 
 def _filter_arrays(f) -> dict:
-    """Deep copy of every array and number a filterpy filter keeps (no callables)."""
+    """Deep copy of every array and number a filterpy filter keeps (no callables).
+
+    A list of filters (the IMM's ``filters``) is copied filter by filter.
+    """
     out = {}
     for k, v in vars(f).items():
         if isinstance(v, np.ndarray):
             out[k] = v.copy()
         elif v is None or isinstance(v, (bool, int, float, np.floating, np.integer)):
             out[k] = v
+        elif isinstance(v, list) and v and all(hasattr(e, "P") and hasattr(e, "x") for e in v):
+            out[k] = [_filter_arrays(e) for e in v]
     return out
 
 
+def _restore_arrays(f, state: dict) -> None:
+    """Write back what :func:`_filter_arrays` returned (copies again: the state stays reusable)."""
+    for k, v in state.items():
+        if isinstance(v, list):
+            for sub, sub_state in zip(getattr(f, k), v):
+                _restore_arrays(sub, sub_state)
+        else:
+            setattr(f, k, v.copy() if isinstance(v, np.ndarray) else v)
+
+
+class _ScalarKF(KalmanFilter):
+    """filterpy's KalmanFilter with the closed-form likelihood of its scalar measurement.
+
+    filterpy evaluates ``log N(y; 0, S)`` through ``scipy.stats.multivariate_normal`` on every
+    access (~40 us); for ``dim_z = 1`` it is one line.
+    """
+
+    @property
+    def log_likelihood(self):
+        if self._log_likelihood is None:
+            y = float(self.y[0, 0])
+            S = float(self.S[0, 0])
+            # log N(y; 0, S) = -(y^2 / S + log(2 pi S)) / 2
+            self._log_likelihood = -0.5 * (y * y / S + math.log(2.0 * math.pi * S))
+        return self._log_likelihood
+
+
+class _SinkageIMM(IMMEstimator):
+    """filterpy's IMMEstimator plus the epoch without a measurement.
+
+    ``IMMEstimator.predict`` mixes with the mixing probabilities of the last epoch and
+    ``update`` closes an epoch with a measurement; an estimator instant without an
+    ultrasonic sample closes the epoch with every model's likelihood 1 (Bar-Shalom, Li &
+    Kirubarajan 2001, the IMM cycle), so that the Markov chain advances once per estimator
+    period whether or not a sample arrives.
+    """
+
+    def no_measurement(self) -> None:
+        # mu_j = cbar_j Lambda_j / sum_i cbar_i Lambda_i  with Lambda = 1:  mu = cbar
+        self.mu = self.cbar / np.sum(self.cbar)
+        # cbar_j = sum_i M_ij mu_i;  omega_ij = M_ij mu_i / cbar_j
+        self._compute_mixing_probabilities()
+        # x = sum_j mu_j x_j;  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
+        self._compute_state_estimate()
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+
+
 _MEAS = ("v", "omega", "z")
+#: positions in the state vector: the outputs, then the sample indices
+_N_OUT = 14
+_K_EST = 14
 
 
 class Estimator(Subsystem):
-    """EKF/UKF fusing GNSS speed, encoder, ultrasonic sinkage and the accelerometer."""
+    """EKF/UKF fusing GNSS speed, encoder, ultrasonic sinkage and the accelerometer; IMM sinkage."""
 
     params_class = EstimatorParams
+    continuous = False  # a discrete filter: no Runge-Kutta stages (its derivatives are zero)
     states = (
         Signal("v_hat", "m/s", "estimated ground speed"),
         Signal("slip_hat", "1", "estimated slip"),
@@ -196,6 +307,7 @@ class Estimator(Subsystem):
         Signal("nis_v", "1", "NIS of the last GNSS update"),
         Signal("nis_omega", "1", "NIS of the last encoder update"),
         Signal("nis_z", "1", "NIS of the last ultrasonic update"),
+        Signal("mu_manoeuvre", "1", "probability of the IMM's sinkage manoeuvre model (0 without the IMM)"),
         Signal("k_est", "1", "index of the last estimator instant", -1.0),
         Signal("k_v", "1", "index of the last GNSS sample used", -1.0),
         Signal("k_omega", "1", "index of the last encoder sample used", -1.0),
@@ -211,9 +323,9 @@ class Estimator(Subsystem):
         Signal("z_meas", "m", "measured sinkage"),
         Signal("z_valid", "1", "ultrasonic valid (0/1)"),
     )
-    outputs = states[:13]
+    outputs = states[:_N_OUT]
     feedthrough = {}
-    _N_OUT = 13
+    _N_OUT = _N_OUT
 
     def __init__(self, params: EstimatorParams | None = None):
         super().__init__(params)
@@ -242,6 +354,42 @@ class Estimator(Subsystem):
         P0 = np.diag([p.std_v0, p.std_slip0, p.std_z0, p.std_z_dot0, p.std_bias0]) ** 2
         return T, F, Q, x0, P0
 
+    def _sinkage_models(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(F, Q)`` on ``[z, z_dot]`` of the IMM's models, in the order QUIET, MANOEUVRE."""
+        p = self.params
+        T = 1.0 / p.rate
+        # quiet: z_{k+1} = z_k + w_k (Var w = q_z_quiet T);  z_dot_{k+1} = 0
+        F_q = np.array([[1.0, 0.0], [0.0, 0.0]])
+        Q_q = np.array([[p.q_z_quiet * T, 0.0], [0.0, 0.0]])
+        # manoeuvre: z_{k+1} = z_k + T z_dot_k;  Q = q_z_manoeuvre [[T^3/3, T^2/2], [T^2/2, T]]
+        F_m = np.array([[1.0, T], [0.0, 1.0]])
+        Q_m = p.q_z_manoeuvre * np.array([[T ** 3 / 3.0, T ** 2 / 2.0], [T ** 2 / 2.0, T]])
+        return [(F_q, Q_q), (F_m, Q_m)]
+
+    def _transition_matrix(self) -> np.ndarray:
+        """Markov chain per estimator period, ``M[i, j]`` = P(model j at k+1 | model i at k)."""
+        p = self.params
+        return np.array([[p.p_stay_quiet, 1.0 - p.p_stay_quiet], [1.0 - p.p_stay_manoeuvre, p.p_stay_manoeuvre]])
+
+    def _make_imm(self, x0: np.ndarray, P0: np.ndarray) -> _SinkageIMM:
+        p = self.params
+        filters = []
+        for F, Q in self._sinkage_models():
+            kf = _ScalarKF(dim_x=2, dim_z=1)
+            kf.F, kf.Q = F.copy(), Q.copy()
+            # z_m = z:  H = [1, 0]
+            kf.H = np.array([[1.0, 0.0]])
+            kf.R = np.array([[p.sigma_z ** 2]])
+            kf.x = x0[[IZ, IZD]].reshape(2, 1).copy()
+            kf.P = P0[np.ix_([IZ, IZD], [IZ, IZD])].copy()
+            filters.append(kf)
+        mu0 = np.array([1.0 - p.mu_manoeuvre0, p.mu_manoeuvre0])
+        imm = _SinkageIMM(filters, mu0, self._transition_matrix())
+        # the first instant has no transition before it: its predicted mode probabilities are mu0
+        # (filterpy starts from cbar = M^T mu0; closing instant 0 then sets mu = mu0 and cbar = M^T mu0)
+        imm.cbar = imm.mu.copy()
+        return imm
+
     def _reset_filter(self) -> None:
         p = self.params
         T, F, Q, x0, P0 = self._matrices()
@@ -264,24 +412,30 @@ class Estimator(Subsystem):
             f.Q = Q
             f.R = self._R["v"].copy()
         self.filter = f
+        self.imm = self._make_imm(x0, P0) if p.sinkage_model == 1 else None
+        self.z_initialised = p.z_init == 0
         self.last_K = {m: np.zeros(5) for m in _MEAS}
 
     def initial_state(self) -> np.ndarray:
         self._reset_filter()
         x = np.zeros(len(self.states))
-        x[13:] = -1.0
+        x[_K_EST:] = -1.0
         self._publish(x)
         return x
 
     # -- extra state ---------------------------------------------------------------------------
     def get_extra_state(self):
-        return {"filter": _filter_arrays(self.filter), "last_K": copy.deepcopy(self.last_K)}
+        return {"filter": _filter_arrays(self.filter), "last_K": copy.deepcopy(self.last_K),
+                "imm": None if self.imm is None else _filter_arrays(self.imm),
+                "z_initialised": self.z_initialised}
 
     def set_extra_state(self, state) -> None:
         if state is None:
             return
-        for k, v in state["filter"].items():
-            setattr(self.filter, k, v.copy() if isinstance(v, np.ndarray) else v)
+        _restore_arrays(self.filter, state["filter"])
+        if self.imm is not None and state.get("imm") is not None:
+            _restore_arrays(self.imm, state["imm"])
+        self.z_initialised = bool(state.get("z_initialised", True))
         self.last_K = copy.deepcopy(state["last_K"])
 
     # -- the filter steps -------------------------------------------------------------------------
@@ -295,8 +449,14 @@ class Estimator(Subsystem):
             f.predict(a=a_m)
         # keep P symmetric against round-off
         f.P = 0.5 * (f.P + f.P.T)
+        if self.imm is not None:
+            # mixing: x_0j = sum_i omega_ij x_i,  P_0j = sum_i omega_ij (P_i + (x_i - x_0j)(x_i - x_0j)^T);
+            # then each model: x_j^- = F_j x_0j,  P_j^- = F_j P_0j F_j^T + Q_j
+            self.imm.predict()
 
     def _update(self, m: str, z_m: float) -> float:
+        if m == "z" and self.imm is not None:
+            return self._update_imm(z_m)
         f = self.filter
         r = self.params.r_sprocket
         R = self._R[m]
@@ -306,7 +466,8 @@ class Estimator(Subsystem):
 
             def hx(x, *a):
                 return h(x, *a).reshape(1, 1)
-            # y = z - h(x^-);  S = H P^- H^T + R;  K = P^- H^T S^-1;  x = x^- + K y;  P = (I - K H) P^-
+            # y = z - h(x^-);  S = H P^- H^T + R;  K = P^- H^T S^-1;  x = x^- + K y;
+            # P = (I - K H) P^- (I - K H)^T + K R K^T  (Joseph form, filterpy)
             f.update(np.array([[z_m]]), H, hx, R=R, args=args, hx_args=args)
         else:
             h = {"v": _h_v, "omega": lambda x: _h_omega(x, r), "z": _h_z}[m]
@@ -322,36 +483,104 @@ class Estimator(Subsystem):
         # NIS = y^T S^-1 y
         return y * y / S
 
+    def _update_imm(self, z_m: float) -> float:
+        """Ultrasonic update of the IMM; NIS of the moment-matched predicted mixture."""
+        imm = self.imm
+        R = float(self._R["z"][0, 0])
+        cbar = imm.cbar / np.sum(imm.cbar)
+        # predicted mixture (weights cbar): z^ = sum_j cbar_j z_j^-;  S = sum_j cbar_j (P_zz,j^- +
+        # (z_j^- - z^)^2) + R;  y = z_m - z^
+        zj = np.array([float(kf.x[0, 0]) for kf in imm.filters])
+        Pj = np.array([float(kf.P[0, 0]) for kf in imm.filters])
+        z_hat = float(np.dot(cbar, zj))
+        S = float(np.dot(cbar, Pj + (zj - z_hat) ** 2)) + R
+        y = z_m - z_hat
+        # each model: y_j = z_m - H x_j^-;  S_j = H P_j^- H^T + R;  K_j = P_j^- H^T S_j^-1;
+        # x_j = x_j^- + K_j y_j;  P_j = (I - K_j H) P_j^- (I - K_j H)^T + K_j R K_j^T;
+        # Lambda_j = N(y_j; 0, S_j);  mu_j = cbar_j Lambda_j / sum_i cbar_i Lambda_i;
+        # x = sum_j mu_j x_j;  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
+        imm.update(np.array([[z_m]]))
+        K = np.zeros(5)
+        for mu_j, kf in zip(imm.mu, imm.filters):
+            K[[IZ, IZD]] += mu_j * np.ravel(kf.K)
+        self.last_K["z"] = K
+        # NIS = y^2 / S
+        return y * y / S
+
+    def _initialise_z(self, z_m: float) -> None:
+        """One-point initialisation from the first valid ultrasonic sample."""
+        p = self.params
+        # z = z_m, Var z = sigma_z^2;  z_dot = 0, Var z_dot = std_z_dot0^2;  no cross-covariance
+        xz = np.array([[z_m], [0.0]])
+        Pz = np.diag([p.sigma_z ** 2, p.std_z_dot0 ** 2])
+        if self.imm is not None:
+            for kf in self.imm.filters:
+                kf.x = xz.copy()
+                kf.P = Pz.copy()
+            # the sample carries no information on the model (mu unchanged; the epoch is closed as one
+            # without a sample):  x = sum_j mu_j x_j,  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
+            self.imm._compute_state_estimate()
+        else:
+            self._set_z_block(xz, Pz)
+        self.z_initialised = True
+
+    def _set_z_block(self, xz: np.ndarray, Pz: np.ndarray) -> None:
+        """Write ``[z, z_dot]`` and its covariance into the 5-state filter, zero cross-covariance."""
+        f = self.filter
+        zs = slice(IZ, IZD + 1)  # [z, z_dot] are adjacent
+        if f.x.ndim == 2:
+            f.x[zs, 0] = xz[:, 0] if np.ndim(xz) == 2 else xz
+        else:
+            f.x[zs] = np.ravel(xz)
+        P = f.P.copy()
+        P[zs, :] = 0.0
+        P[:, zs] = 0.0
+        P[zs, zs] = 0.5 * (Pz + Pz.T)
+        f.P = P
+
     def _publish(self, x: np.ndarray) -> None:
         f = self.filter
         xf = np.ravel(f.x)
         x[0:5] = xf
         x[5:10] = np.sqrt(np.maximum(np.diag(f.P), 0.0))
+        x[13] = float(self.imm.mu[MANOEUVRE]) if self.imm is not None else 0.0
+
+    @property
+    def P(self) -> np.ndarray:
+        """Covariance of the full state ``[v, i, z, z_dot, b]`` (a copy)."""
+        return np.array(self.filter.P, dtype=float, copy=True)
 
     def update_discrete(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
         T = 1.0 / p.rate
         # estimator instant k = floor((t - t0)/T + eps)
         k = math.floor((t - p.t0) / T + _EPS)
-        k_last = int(x[13])
+        k_last = int(x[_K_EST])
         if k <= k_last or k < 0:
             return x
         x = x.copy()
         n_pred = k - k_last if k_last >= 0 else k
         a_m = float(u[4]) if u[5] > 0.5 else float(np.ravel(self.filter.x)[IB])  # no IMU: a = b (v held)
-        for _ in range(n_pred):
+        for j in range(n_pred):
+            if j > 0 and self.imm is not None:
+                self.imm.no_measurement()  # an instant passed without a sample: close its epoch
             self._predict(a_m)
         values = {"omega": (u[0], u[1]), "v": (u[2], u[3]), "z": (u[6], u[7])}
+        z_epoch_closed = False  # every instant is one IMM epoch, closed by the update or without a sample
         for j, m in enumerate(_MEAS):
             # sample index of the newest sample that has arrived (transport delay input_delay)
             km = math.floor((t - p.t0 - p.input_delay) / (1.0 / self._rates[m]) + _EPS)
-            if km > int(x[14 + j]):
-                x[14 + j] = float(km)
+            if km > int(x[_K_EST + 1 + j]):
+                x[_K_EST + 1 + j] = float(km)
                 z_m, valid = values[m]
                 if m == "omega" and abs(float(np.ravel(self.filter.x)[IV])) < p.v_min_encoder:
                     continue  # near standstill: slip ill-defined, the encoder would pin a wrong v
                 if valid > 0.5 and math.isfinite(z_m):
+                    if m == "z" and not self.z_initialised:
+                        self._initialise_z(float(z_m))
+                        continue
                     x[10 + j] = self._update(m, float(z_m))
+                    z_epoch_closed = z_epoch_closed or m == "z"
                     # project the slip onto [slip_min, slip_max] (state constraint)
                     xf = self.filter.x
                     xi = float(np.ravel(xf)[II])
@@ -360,9 +589,14 @@ class Estimator(Subsystem):
                             xf[II, 0] = min(max(xi, p.slip_min), p.slip_max)
                         else:
                             xf[II] = min(max(xi, p.slip_min), p.slip_max)
-        x[13] = float(k)
+        if self.imm is not None:
+            if not z_epoch_closed:
+                self.imm.no_measurement()
+            # the IMM's combined [z, z_dot] replaces the (decoupled) sinkage block of the EKF/UKF
+            self._set_z_block(self.imm.x, self.imm.P)
+        x[_K_EST] = float(k)
         self._publish(x)
         return x
 
     def outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        return np.array(x[:13], dtype=float)
+        return np.array(x[:_N_OUT], dtype=float)

@@ -8,10 +8,11 @@ arrays and scalars``), so the list of runs can go through any task runner (the p
 ``heactv.system.sweep.run_tasks`` when it is installed, otherwise a serial loop).
 
 Per run, against the simulated truth (``vehicle.slip``, ``vehicle.z``, ``vehicle.v``) over
-the recorded samples with ``t >= T_SKIP`` (the first second, the filter converging from its
-initial guess ``z0 = 0`` against ~86 mm true sinkage, is left out):
+the recorded samples with ``t >= T_SKIP`` (the first second, the start-up of the plant and
+the filter's convergence from its initial guess, is left out):
 
-* the filter: ``estimator.slip_hat``, ``estimator.z_hat``;
+* the filter: ``estimator.slip_hat``, ``estimator.z_hat`` (and, for the sinkage figure, the
+  IMM's ``mu_manoeuvre``);
 * raw sensor values: slip from the encoder and the GNSS with the plant's own slip
   definition (regularised ``1 - v_m / (r omega_m)``, :func:`heactv.components.vehicle.slip_ratio`),
   sinkage = the ultrasonic reading ``z_m``;
@@ -26,9 +27,14 @@ every GNSS, encoder and ultrasonic update (1 dof).  Both are averaged over the N
 instant and compared with the N-run 95 % band ``chi2.ppf([0.025, 0.975], N dof) / N``.
 
 Seeds: the filter's process noise (``q_slip``, ``q_z`` in
-``heactv.system.default_system.ESTIMATION``) and the moving-average windows were tuned with
-:func:`tune` on :data:`TUNING_SEEDS` (1000-1009) only; the evaluation uses seeds
+``heactv.system.default_system.ESTIMATION``), the sinkage IMM's parameters (``q_z_quiet``,
+``q_z_manoeuvre``, ``p_stay_quiet``, ``p_stay_manoeuvre``: the defaults of
+:class:`heactv.components.estimator.EstimatorParams`) and the moving-average windows were tuned
+with :func:`tune` on :data:`TUNING_SEEDS` (1000-1009) only; the evaluation uses seeds
 ``seed_base + 0 .. N-1`` (default 0 .. N-1), which may not overlap the tuning seeds.
+Reproduce: ``heactv evaluate-estimator --tune --workers 2 --json docs/estimation/tuning.json``
+and ``heactv evaluate-estimator --runs 20 --workers 2 --out docs/estimation --json
+docs/estimation/evaluation.json``.
 """
 from __future__ import annotations
 
@@ -43,15 +49,16 @@ import numpy as np
 from .errors import UsageError
 
 __all__ = ["TUNING_SEEDS", "T_SKIP", "MA_WINDOW_SLIP_S", "MA_WINDOW_Z_S", "make_params", "run_one",
-           "run_all", "evaluate", "nees_band", "moving_average", "replay_estimator", "tune", "register"]
+           "run_all", "evaluate", "nees_band", "moving_average", "replay_estimator", "replay_scores",
+           "tuning_candidates", "tune", "register"]
 
-#: seeds used to tune q_slip, q_z and the moving-average windows (never used for evaluation)
+#: seeds used to tune q_slip, q_z, the IMM and the moving-average windows (never used for evaluation)
 TUNING_SEEDS: tuple[int, ...] = tuple(range(1000, 1010))
 #: start of the error statistics [s] (filter convergence left out)
 T_SKIP = 1.0
 #: trailing moving-average windows, tuned by :func:`tune` on TUNING_SEEDS
-MA_WINDOW_SLIP_S = 0.3
-MA_WINDOW_Z_S = 0.5
+MA_WINDOW_SLIP_S = 0.75
+MA_WINDOW_Z_S = 0.3
 #: slip errors count only where the true speed is >= this [m/s] (= ESTIMATOR_RMSE_V_MIN)
 V_EVAL_MIN = 1.0
 #: latency of the sensor chain in communication steps, by algorithm.  Jacobi: a sensor sample
@@ -138,8 +145,9 @@ def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, An
     from: 0 for Jacobi (row k, the values at t_k), 1 for Gauss-Seidel with the sensors
     stepped before the estimator (row k+1, the sensors' outputs of the same step).
 
-    Returns ``{"x": (n, 13) outputs, "P": (n, 5, 5), "nis": {m: array}}`` at the recorded
-    times (row k: after the step ending at time[k]; row 0: the initial state).
+    Returns ``{"x": (n, n_outputs) outputs, "P": (n, 5, 5), "nis": {m: array}}`` at the
+    recorded times (row k: after the step ending at time[k]; row 0: the initial state); the
+    columns of ``x`` are ``Estimator.outputs``.
     """
     from heactv.components.estimator import Estimator, EstimatorParams
     names = [s.name for s in Estimator.inputs]
@@ -149,10 +157,10 @@ def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, An
     m = le.model
     x = m.initial_state()
     n = len(t)
-    X = np.zeros((n, 13))
+    X = np.zeros((n, len(Estimator.outputs)))
     P = np.zeros((n, 5, 5))
     X[0] = m.outputs_of(t[0], x, U[0])
-    P[0] = m.filter.P
+    P[0] = m.P
     for k in range(n - 1):
         # the FMU's step [t_k, t_k+1] with the inputs it was given (see input_lead).  The estimator has no
         # continuous state (derivatives 0) and acts only at its instants, which fall on the last
@@ -162,7 +170,7 @@ def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, An
         for j in range(nsub):
             x = m.update_discrete(t[k] + (j + 1) * (h / nsub), x, U[k + input_lead])
         X[k + 1] = m.outputs_of(t[k + 1], x, U[k + input_lead])
-        P[k + 1] = m.filter.P
+        P[k + 1] = m.P
     nis: dict[str, list[float]] = {"v": [], "omega": [], "z": []}
     for name, val in le.nis:
         nis[name].append(val)
@@ -182,7 +190,6 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     if params.get("distance_m") is not None:
         scen["distance_m"] = float(params["distance_m"])
     from .default_system import default_system
-    from .master import gauss_seidel_order
     algorithm = str(params.get("algorithm") or default_system(estimation=True).metadata["algorithm"])
     res, summary = run_default(scenario=scen, estimation=True, progress=None, algorithm=algorithm)
     if res.status not in ("completed", "stopped"):
@@ -191,14 +198,14 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     t = cols["time"]
     vp = VehicleParams()
     ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket})["estimator"]
-    lead = 0
-    if algorithm == "gauss-seidel":
-        order = gauss_seidel_order(default_system(estimation=True))
-        lead = int(order.index("sensors") < order.index("estimator"))
-    rep = replay_estimator(cols, ep, input_lead=lead)
+    rep = replay_estimator(cols, ep, input_lead=_input_lead(algorithm))
     # the replay must reproduce the FMU's outputs (same code, same inputs)
-    for j, nm in enumerate(("v_hat", "slip_hat", "z_hat")):
-        d = float(np.max(np.abs(rep["x"][:, j] - cols[f"estimator.{nm}"])))
+    from heactv.components.estimator import Estimator
+    out_idx = Estimator.index("outputs")
+    for nm in ("v_hat", "slip_hat", "z_hat", "z_std", "mu_manoeuvre"):
+        if f"estimator.{nm}" not in cols:
+            continue
+        d = float(np.max(np.abs(rep["x"][:, out_idx[nm]] - cols[f"estimator.{nm}"])))
         if not d <= 1e-9:
             raise UsageError(f"estimator replay differs from the FMU run by {d:g} in {nm}")
     sel = t >= t[0] + T_SKIP
@@ -223,6 +230,7 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
         "time": t[sel],
         "slip": slip[sel], "slip_hat": cols["estimator.slip_hat"][sel], "slip_std": cols["estimator.slip_std"][sel],
         "z": z[sel], "z_hat": cols["estimator.z_hat"][sel], "z_std": cols["estimator.z_std"][sel],
+        "mu_manoeuvre": rep["x"][sel, out_idx["mu_manoeuvre"]],
         "raw_slip": raw_slip[sel], "raw_z": raw_z[sel],
         "nees": nees[sel],
         "nees_lag_aligned": nees_lag[sel],
@@ -322,7 +330,16 @@ def figures(results: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
     t = r["time"]
     paths = []
     for key, scale, unit, raw in (("slip", 100.0, "slip [%]", "raw_slip"), ("z", 1000.0, "sinkage z [mm]", "raw_z")):
-        fig, ax = plt.subplots(figsize=(8, 4))
+        mode = key == "z" and r.get("mu_manoeuvre") is not None
+        if mode:
+            # sinkage with the IMM's manoeuvre-model probability below it
+            fig, (ax, axm) = plt.subplots(2, 1, figsize=(8, 5.2), sharex=True,
+                                          gridspec_kw={"height_ratios": [3, 1]})
+            axm.plot(t, r["mu_manoeuvre"], color="C3", lw=1.0)
+            axm.set_ylim(-0.02, 1.02)
+            axm.set_ylabel("P(manoeuvre)")
+        else:
+            fig, ax = plt.subplots(figsize=(8, 4))
         ax.plot(t, scale * r[raw], ".", ms=1.5, color="0.7", label="raw sensor value")
         est, sd = scale * r[f"{key}_hat"], scale * r[f"{key}_std"]
         ax.fill_between(t, est - 2 * sd, est + 2 * sd, color="C0", alpha=0.3, label="estimate +- 2 sigma")
@@ -331,7 +348,7 @@ def figures(results: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
         lo, hi = np.percentile(scale * r[key], [0.5, 99.5])
         pad = max(hi - lo, 1e-6)
         ax.set_ylim(lo - 0.6 * pad, hi + 0.6 * pad)
-        ax.set_xlabel("time [s]")
+        (axm if mode else ax).set_xlabel("time [s]")
         ax.set_ylabel(unit)
         ax.set_title(f"{'slip' if key == 'slip' else 'sinkage'}: seed {r['seed']}")
         ax.legend(loc="best", fontsize=8)
@@ -347,19 +364,84 @@ def figures(results: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
 # tuning (tuning seeds only)
 # ----------------------------------------------------------------------------------------
 Q_SLIP_GRID = (1e-1, 1.0, 10.0)
-Q_Z_GRID = (1e-5, 1e-4, 1e-3, 1e-2)
+#: the single sinkage model (sinkage_model 0), for comparison with the IMM
+Q_Z_GRID = (1e-4, 3e-4, 1e-3, 3e-3)
+#: the IMM's sinkage models and Markov chain (sinkage_model 1): the full product is replayed
+Q_Z_QUIET_GRID = (1e-6, 3e-6, 1e-5)
+Q_Z_MANOEUVRE_GRID = (0.1, 0.3, 1.0)
+P_STAY_QUIET_GRID = (0.995, 0.998, 0.999)
+P_STAY_MANOEUVRE_GRID = (0.9, 0.95, 0.97)
 MA_GRID_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
+IMM_KEYS = ("q_z_quiet", "q_z_manoeuvre", "p_stay_quiet", "p_stay_manoeuvre")
+
+
+def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The estimator parameter sets :func:`tune` replays, each a full parameter dict.
+
+    The slip and the sinkage blocks are decoupled (no cross terms in F, Q or H), so each
+    grid varies its own block with the other at ``base``: ``q_slip`` over Q_SLIP_GRID; the
+    single sinkage model's ``q_z`` over Q_Z_GRID (``sinkage_model = 0``); the IMM over the
+    product Q_Z_QUIET_GRID x Q_Z_MANOEUVRE_GRID x P_STAY_QUIET_GRID x P_STAY_MANOEUVRE_GRID.
+    Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"`` or ``"imm"``) and ``"_key"``.
+    """
+    import itertools
+    out = []
+    for qs in Q_SLIP_GRID:
+        out.append({**base, "q_slip": qs, "_grid": "slip", "_key": f"{qs:g}"})
+    for qz in Q_Z_GRID:
+        out.append({**base, "sinkage_model": 0, "q_z": qz, "_grid": "kf", "_key": f"{qz:g}"})
+    for vals in itertools.product(Q_Z_QUIET_GRID, Q_Z_MANOEUVRE_GRID, P_STAY_QUIET_GRID, P_STAY_MANOEUVRE_GRID):
+        out.append({**base, "sinkage_model": 1, **dict(zip(IMM_KEYS, vals)), "_grid": "imm",
+                    "_key": ",".join(f"{v:g}" for v in vals)})
+    return out
+
+
+def replay_scores(task: Mapping[str, Any]) -> list[dict[str, float]]:
+    """Replay every candidate of ``task["candidates"]`` on one recorded run ``task["cols"]``.
+
+    Returns, per candidate, the sums of squared slip and sinkage errors, their sample counts
+    (the evaluation's selection: t >= T_SKIP, slip only where the true speed >= V_EVAL_MIN) and
+    the sum of the sinkage NEES ``e_z^2 / P_zz``.  A top-level function of one argument, so
+    the runs can go through :func:`heactv.system.sweep.run_tasks`.
+    """
+    cols = task["cols"]
+    t = cols["time"]
+    sel = t >= t[0] + T_SKIP
+    sels = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
+    out = []
+    for cand in task["candidates"]:
+        est = {k: v for k, v in cand.items() if not k.startswith("_")}
+        rep = replay_estimator(cols, est, input_lead=int(task["input_lead"]))
+        es = rep["x"][sels, 1] - cols["vehicle.slip"][sels]
+        ez = rep["x"][sel, 2] - cols["vehicle.z"][sel]
+        out.append({"sse_slip": float(np.sum(es ** 2)), "n_slip": int(np.sum(sels)),
+                    "sse_z": float(np.sum(ez ** 2)), "n_z": int(np.sum(sel)),
+                    "nees_z": float(np.sum(ez ** 2 / rep["P"][sel, 2, 2]))})
+    return out
+
+
+def _input_lead(algorithm: str) -> int:
+    """Row offset of the estimator's inputs in the record (see :func:`replay_estimator`)."""
+    if algorithm != "gauss-seidel":
+        return 0
+    from .default_system import default_system
+    from .master import gauss_seidel_order
+    order = gauss_seidel_order(default_system(estimation=True))
+    return int(order.index("sensors") < order.index("estimator"))
 
 
 def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None, workers: int = 1,
          filter_type: str = "ekf") -> dict[str, Any]:
-    """Choose q_slip, q_z and the moving-average windows on ``seeds``.
+    """Choose the process noise, the IMM's parameters and the moving-average windows on ``seeds``.
 
-    The closed-loop runs use the current defaults; the filter candidates are evaluated by
-    off-line replay on the recorded sensor outputs (the closed-loop effect of a different
-    estimate on the plant is neglected while tuning).  Criterion: the pooled RMSE of slip
-    (for q_slip) and sinkage (for q_z); q_slip and q_z are chosen on a grid
-    (Q_SLIP_GRID x Q_Z_GRID).
+    The closed-loop runs use the current defaults; the filter candidates
+    (:func:`tuning_candidates`) are evaluated by off-line replay on the recorded sensor
+    outputs with the runs' own input timing (the closed-loop effect of a different estimate
+    on the plant is neglected while tuning).  Criterion: the RMSE pooled over the seeds, of
+    the slip for ``q_slip`` and of the sinkage for the single model's ``q_z`` and for the
+    IMM's ``(q_z_quiet, q_z_manoeuvre, p_stay_quiet, p_stay_manoeuvre)`` (the minimum over the
+    grid product).  With ``workers > 1`` the replays run one task per seed through
+    :func:`heactv.system.sweep.run_tasks`.
     """
     from heactv.components.vehicle import VehicleParams
     from .default_system import SCENARIO, estimation_parameters
@@ -372,25 +454,29 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     vp = VehicleParams()
     base = estimation_parameters(SCENARIO, {"r_sprocket": vp.r_sprocket})["estimator"]
     base["filter_type"] = 0 if filter_type == "ekf" else 1
-    grid: dict[tuple[float, float], list[tuple[float, float]]] = {}
-    for r in res:
-        cols = r["cols"]
-        t = cols["time"]
-        sel = t >= t[0] + T_SKIP
-        for qs in Q_SLIP_GRID:
-            for qz in Q_Z_GRID:
-                rep = replay_estimator(cols, {**base, "q_slip": qs, "q_z": qz})
-                sels = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
-                es = rep["x"][sels, 1] - cols["vehicle.slip"][sels]
-                ez = rep["x"][sel, 2] - cols["vehicle.z"][sel]
-                grid.setdefault((qs, qz), []).append((float(np.mean(es ** 2)), float(np.mean(ez ** 2))))
-    table = {k: (100 * math.sqrt(np.mean([a for a, _ in v])), 1000 * math.sqrt(np.mean([b for _, b in v])))
-             for k, v in grid.items()}
-    best_qs = min(Q_SLIP_GRID, key=lambda qs: np.mean([table[(qs, qz)][0] for qz in Q_Z_GRID]))
-    best_qz = min(Q_Z_GRID, key=lambda qz: table[(best_qs, qz)][1])
+    cands = tuning_candidates(base)
+    tasks = [{"cols": r["cols"], "input_lead": _input_lead(r["algorithm"]), "candidates": cands} for r in res]
+    if workers <= 1:
+        scores = [replay_scores(tk) for tk in tasks]
+    else:
+        from .sweep import TaskFailure, run_tasks
+        scores = list(run_tasks(replay_scores, tasks, workers=workers))
+        failed = [r for r in scores if isinstance(r, TaskFailure)]
+        if failed:
+            raise UsageError(f"{len(failed)} of {len(scores)} replays failed; first: {failed[0].error}")
+    table: dict[str, dict[str, dict[str, float]]] = {"slip": {}, "kf": {}, "imm": {}}
+    for i, c in enumerate(cands):
+        tot = {k: sum(sc[i][k] for sc in scores) for k in ("sse_slip", "n_slip", "sse_z", "n_z", "nees_z")}
+        table[c["_grid"]][c["_key"]] = {
+            "slip_rmse_pp": 100.0 * math.sqrt(tot["sse_slip"] / tot["n_slip"]),
+            "sinkage_rmse_mm": 1000.0 * math.sqrt(tot["sse_z"] / tot["n_z"]),
+            "sinkage_nees": tot["nees_z"] / tot["n_z"]}
+    best_slip = min(table["slip"], key=lambda k: table["slip"][k]["slip_rmse_pp"])
+    best_kf = min(table["kf"], key=lambda k: table["kf"][k]["sinkage_rmse_mm"])
+    best_imm = min(table["imm"], key=lambda k: table["imm"][k]["sinkage_rmse_mm"])
     ma = {}
     for key, rawi, truth in (("slip", 0, "vehicle.slip"), ("z", 1, "vehicle.z")):
-        scores = {}
+        msq = {}
         for w in MA_GRID_S:
             sq = []
             for r in res:
@@ -401,10 +487,19 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
                 if key == "slip":
                     sel = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
                 sq.append(np.mean((moving_average(t, raw, w)[sel] - cols[truth][sel]) ** 2))
-            scores[w] = math.sqrt(float(np.mean(sq)))
-        ma[key] = {"best_s": min(scores, key=scores.get), "rmse": scores}
-    return {"seeds": list(seeds), "q_slip": best_qs, "q_z": best_qz,
-            "grid_slip_pp_sinkage_mm": {f"{qs:g},{qz:g}": v for (qs, qz), v in table.items()},
+            msq[w] = math.sqrt(float(np.mean(sq)))
+        ma[key] = {"best_s": min(msq, key=msq.get), "rmse": msq}
+    from heactv.components.estimator import EstimatorParams
+    ep = EstimatorParams(**{k: v for k, v in base.items()})
+    return {"seeds": list(seeds), "distance_m": distance_m, "filter": filter_type,
+            # the estimator of the closed-loop runs whose sensor records were replayed
+            "closed_loop_estimator": {k: getattr(ep, k) for k in ("q_slip", "q_z", "sinkage_model") + IMM_KEYS},
+            "q_slip": float(best_slip), "q_z": float(best_kf),
+            "imm": dict(zip(IMM_KEYS, (float(v) for v in best_imm.split(",")))),
+            "sinkage_rmse_mm": {"kf": table["kf"][best_kf]["sinkage_rmse_mm"],
+                                "imm": table["imm"][best_imm]["sinkage_rmse_mm"]},
+            "grid_slip": table["slip"], "grid_kf_q_z": table["kf"],
+            "grid_imm": {"keys": list(IMM_KEYS), "scores": table["imm"]},
             "ma_window_slip_s": ma["slip"]["best_s"], "ma_window_z_s": ma["z"]["best_s"],
             "ma_scores": {k: {f"{w:g}": s for w, s in v["rmse"].items()} for k, v in ma.items()}}
 
@@ -470,5 +565,6 @@ def register(subparsers) -> dict[str, Callable[[Any], int]]:
     p.add_argument("--seed-base", type=int, default=0, metavar="K", help="first evaluation seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="parallel workers (heactv.system.sweep if present)")
     p.add_argument("--tune", action="store_true",
-                   help="instead: tune q_slip, q_z and the moving-average windows on the tuning seeds")
+                   help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
+                        "tuning seeds")
     return {"evaluate-estimator": cmd_evaluate_estimator}

@@ -1,7 +1,9 @@
-"""Estimator: steady-state gain = control.dlqe, outage behaviour, consistency, FMU."""
+"""Estimator: steady-state gain = control.dlqe, outage behaviour, consistency, the sinkage IMM
+against an independent implementation of its equations, exact rollback, FMU."""
 from __future__ import annotations
 
 import copy
+import math
 
 import control
 import numpy as np
@@ -9,7 +11,8 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from heactv.components._subsystem import simulate
-from heactv.components.estimator import IB, IV, IZ, IZD, Estimator, EstimatorParams
+from heactv.components.errors import ParameterError
+from heactv.components.estimator import IB, IV, IZ, IZD, MANOEUVRE, QUIET, Estimator, EstimatorParams
 from heactv.components.sensors import SensorParams, Sensors
 
 from _fmi import build_module_fmu, free, open_slave, replay_from_saved_state
@@ -22,8 +25,9 @@ def _col(name):
     return Estimator.index("outputs")[name]
 
 
-def _scenario(t, seed=1, **sensor_params):
-    """Truth (ramp to 2.78 m/s at 0.5 m/s2, 2 % slip, 65 mm sinkage) -> sensors -> estimator inputs."""
+def _scenario(t, seed=1, z=0.065, **sensor_params):
+    """Truth (ramp to 2.78 m/s at 0.5 m/s2, 2 % slip, 65 mm sinkage or the series ``z``) -> sensors
+    -> estimator inputs."""
     v = np.minimum(0.5 * t, 2.78)
     a = np.where(0.5 * t < 2.78, 0.5, 0.0)
     slip = 0.02
@@ -32,7 +36,7 @@ def _scenario(t, seed=1, **sensor_params):
     U[:, 0] = v / (R_SPROCKET * (1 - slip))
     U[:, 1] = v
     U[:, 2] = a
-    U[:, 3] = 0.065
+    U[:, 3] = z
     U[:, 5] = 12.0
     Y = simulate(S, t, U)
     o = Sensors.index("outputs")
@@ -42,11 +46,22 @@ def _scenario(t, seed=1, **sensor_params):
     return ui, Y[:, o["a_x_bias"]], v
 
 
+class _EqualModels(Estimator):
+    """The IMM with both models equal to the single sinkage model (white-noise acceleration, q_z)."""
+
+    def _sinkage_models(self):
+        _, F, Q, _, _ = self._matrices()
+        idx = np.ix_([IZ, IZD], [IZ, IZD])
+        return [(F[idx].copy(), Q[idx].copy()), (F[idx].copy(), Q[idx].copy())]
+
+
+@pytest.mark.parametrize("imm", [False, True], ids=["kf", "imm_equal_models"])
 @pytest.mark.parametrize("filter_type", [0, 1])
-def test_linear_case_gain_equals_dlqe(filter_type):
-    # encoder invalid: the filter is linear (v, b with GNSS; z, z_dot with the ultrasonic)
-    p = EstimatorParams(filter_type=filter_type, rate_v=100.0, rate_z=100.0)
-    m = Estimator(p)
+def test_linear_case_gain_equals_dlqe(filter_type, imm):
+    # encoder invalid: the filter is linear (v, b with GNSS; z, z_dot with the ultrasonic).  The
+    # single sinkage model in the EKF/UKF, or the IMM with both models equal to it (same gain)
+    p = EstimatorParams(filter_type=filter_type, rate_v=100.0, rate_z=100.0, sinkage_model=int(imm))
+    m = _EqualModels(p) if imm else Estimator(p)
     t = np.arange(0.0, 30.0, 0.01)
     u = np.zeros((len(t), 8))
     u[:, 3] = u[:, 5] = u[:, 7] = 1.0
@@ -60,9 +75,163 @@ def test_linear_case_gain_equals_dlqe(filter_type):
     # the filter's converged gain (one column per scalar update; the two blocks are decoupled)
     K = np.column_stack([m.last_K["v"][idx], m.last_K["z"][idx]])
     # dlqe is the predictor form x[n+1] = A x[n] + L (y - C x): L = A K
-    np.testing.assert_allclose(A @ K, L, rtol=1e-6, atol=1e-9 * np.abs(L).max())
+    np.testing.assert_allclose(A @ K, L, rtol=1e-6, atol=1e-9 * np.abs(L).max(),
+                               err_msg="predictor gain A K vs control.dlqe")
     np.testing.assert_allclose(K, P @ C.T @ np.linalg.inv(C @ P @ C.T + RN), rtol=1e-6,
-                               atol=1e-9 * np.abs(K).max())
+                               atol=1e-9 * np.abs(K).max(), err_msg="filter gain vs the dlqe covariance")
+
+
+# -- the sinkage IMM ---------------------------------------------------------------------------
+def _imm_params(**kw):
+    # the ultrasonic at 20 Hz (instants with and without a sample), delivered within the step
+    return EstimatorParams(**{"input_delay": 0.0, "v_min_encoder": 0.3, **kw})
+
+
+def _z_step(t, t_step=10.0, z_low=0.065, z_high=0.105, rise=0.3):
+    """Sinkage at rest, then a ramp of ``rise`` seconds to the higher level (a soft patch)."""
+    return z_low + (z_high - z_low) * np.clip((t - t_step) / rise, 0.0, 1.0)
+
+
+def _reference_imm(p, t, z_m, z_valid):
+    """The IMM of docs/estimation.md written out in numpy, independent of filterpy.
+
+    Instants ``k = 0, 1, ...`` at ``t_k = k T`` (the component's grid); the ultrasonic sample
+    index at ``t_k`` is ``floor(t_k / T_z)``; the input row of instant k is the row of time t_k.
+    Returns per instant (z, std z, mu_manoeuvre, nis_z of the last update).
+    """
+    T, Tz, R = 1.0 / p.rate, 1.0 / p.rate_z, p.sigma_z ** 2
+    F = [np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[1.0, T], [0.0, 1.0]])]
+    Q = [np.array([[p.q_z_quiet * T, 0.0], [0.0, 0.0]]),
+         p.q_z_manoeuvre * np.array([[T ** 3 / 3, T ** 2 / 2], [T ** 2 / 2, T]])]
+    M = np.array([[p.p_stay_quiet, 1 - p.p_stay_quiet], [1 - p.p_stay_manoeuvre, p.p_stay_manoeuvre]])
+    H = np.array([1.0, 0.0])
+    mu = np.array([1 - p.mu_manoeuvre0, p.mu_manoeuvre0])
+    x = [np.array([p.z0, 0.0]) for _ in range(2)]
+    P = [np.diag([p.std_z0 ** 2, p.std_z_dot0 ** 2]) for _ in range(2)]
+    initialised, k_z, nis, out = p.z_init == 0, -1, 0.0, []
+    for k in range(len(t)):
+        c = mu.copy()
+        if k > 0:
+            # c_j = sum_i M_ij mu_i;  mixing w_ij = M_ij mu_i / c_j;  then each model's prediction
+            c = M.T @ mu
+            w = M * mu[:, None] / c[None, :]
+            x0 = [sum(w[i, j] * x[i] for i in range(2)) for j in range(2)]
+            P0 = [sum(w[i, j] * (P[i] + np.outer(x[i] - x0[j], x[i] - x0[j])) for i in range(2)) for j in range(2)]
+            x = [F[j] @ x0[j] for j in range(2)]
+            P = [F[j] @ P0[j] @ F[j].T + Q[j] for j in range(2)]
+        mu = c  # without a sample: every likelihood 1
+        kz = int(np.floor(k * T / Tz + 1e-9))
+        if kz > k_z:
+            k_z = kz
+            if z_valid[k] > 0.5 and not initialised:
+                x = [np.array([z_m[k], 0.0]) for _ in range(2)]
+                P = [np.diag([R, p.std_z_dot0 ** 2]) for _ in range(2)]
+                initialised = True
+            elif z_valid[k] > 0.5:
+                zbar = c @ [xj[0] for xj in x]
+                S_mix = c @ [Pj[0, 0] + (xj[0] - zbar) ** 2 for xj, Pj in zip(x, P)] + R
+                nis = (z_m[k] - zbar) ** 2 / S_mix
+                lik = np.zeros(2)
+                for j in range(2):
+                    y = z_m[k] - H @ x[j]
+                    S = H @ P[j] @ H + R
+                    K = P[j] @ H / S
+                    x[j] = x[j] + K * y
+                    IKH = np.eye(2) - np.outer(K, H)
+                    P[j] = IKH @ P[j] @ IKH.T + R * np.outer(K, K)
+                    lik[j] = np.exp(-0.5 * y * y / S) / np.sqrt(2 * np.pi * S)
+                mu = c * lik / np.sum(c * lik)
+        xc = sum(mu[j] * x[j] for j in range(2))
+        Pc = sum(mu[j] * (P[j] + np.outer(x[j] - xc, x[j] - xc)) for j in range(2))
+        out.append((xc[0], np.sqrt(Pc[0, 0]), mu[1], nis))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("z_init", [0, 1])
+def test_imm_equals_its_equations(z_init):
+    # the component's IMM (filterpy IMMEstimator inside the EKF) against the numpy reference
+    T = 0.01
+    t = np.arange(0.0, 14.0, T)
+    ui, _, _ = _scenario(t, seed=11, z=_z_step(t), z_dropout_start=3.0, z_dropout_end=3.5)
+    p = _imm_params(z_init=z_init)
+    m = Estimator(p)
+    x = m.initial_state()
+    got = []
+    for k in range(len(t)):
+        # one update per instant at t_k (the component's grid), the inputs of row k
+        x = m.update_discrete(t[k], x, ui[k])
+        y = m.outputs_of(t[k], x, ui[k])
+        got.append((y[_col("z_hat")], y[_col("z_std")], y[_col("mu_manoeuvre")], y[_col("nis_z")]))
+    got = np.array(got)
+    ref = _reference_imm(p, t, ui[:, 6], ui[:, 7])
+    for j, name in enumerate(("z_hat", "z_std", "mu_manoeuvre", "nis_z")):
+        np.testing.assert_allclose(got[:, j], ref[:, j], rtol=1e-9, atol=1e-12,
+                                   err_msg=f"{name}: component vs the IMM equations (z_init={z_init})")
+
+
+@pytest.mark.parametrize("z_init", [0, 1])
+def test_imm_with_equal_models_equals_the_single_kf(z_init):
+    # both models equal: mixing and combination change nothing, the IMM is the plain KF
+    t = np.arange(0.0, 12.0, 0.01)
+    ui, _, _ = _scenario(t, seed=12, z=_z_step(t))
+    kf = simulate(Estimator(_imm_params(sinkage_model=0, z_init=z_init)), t, ui)
+    imm = simulate(_EqualModels(_imm_params(sinkage_model=1, z_init=z_init)), t, ui)
+    n = _col("nis_z") + 1  # every output but the mode probability
+    np.testing.assert_allclose(imm[:, :n], kf[:, :n], rtol=0, atol=1e-12,
+                               err_msg="IMM of two equal models vs the single-model filter")
+    assert np.all(kf[:, _col("mu_manoeuvre")] == 0.0)
+
+
+def test_z_initialised_from_the_first_sample():
+    t = np.arange(0.0, 0.3, 0.01)
+    ui, _, _ = _scenario(t, seed=13)
+    for sinkage_model in (0, 1):
+        # simulate() holds row k over [t_k, t_k+1]: a sample is taken as arrived one step late
+        p = _imm_params(sinkage_model=sinkage_model, input_delay=0.01)
+        y = simulate(Estimator(p), t, ui)
+        z_hat = y[:, _col("z_hat")]
+        r = int(np.argmax(z_hat != p.z0))  # the first row after the step that used a sample
+        assert 0 < r < len(t) - 1 and np.all(ui[r - 1:, 7] > 0.5)
+        np.testing.assert_allclose(z_hat[r], ui[r - 1, 6], rtol=1e-12, atol=0,
+                                   err_msg=f"z = z_m (sinkage_model={sinkage_model})")
+        np.testing.assert_allclose(y[r, _col("z_std")], p.sigma_z, rtol=1e-9, atol=0,
+                                   err_msg=f"std z = sigma_z (sinkage_model={sinkage_model})")
+        np.testing.assert_allclose(y[r, _col("z_dot_hat")], 0.0, rtol=0, atol=1e-15,
+                                   err_msg=f"z_dot = 0 (sinkage_model={sinkage_model})")
+
+
+def test_mode_probability_rises_at_a_step_in_z():
+    t = np.arange(0.0, 20.0, 0.01)
+    z = _z_step(t, t_step=10.0)
+    ui, _, _ = _scenario(t, seed=14, z=z)
+    y = simulate(Estimator(_imm_params()), t, ui)
+    mu = y[:, _col("mu_manoeuvre")]
+    before, step, after = (t >= 5) & (t < 10), (t >= 10) & (t < 10.6), (t >= 13) & (t < 20)
+    assert mu[before].mean() < 0.1, f"quiet before the step: mean P(manoeuvre) {mu[before].mean():.3f}"
+    assert mu[step].max() > 0.5, f"step detected: max P(manoeuvre) {mu[step].max():.3f}"
+    assert mu[after].mean() < 0.1, f"quiet again: mean P(manoeuvre) {mu[after].mean():.3f}"
+    # the IMM follows the step better than the quiet model alone and is quieter at rest than the
+    # manoeuvre model alone (each as a single model with the same intensity)
+    p = _imm_params()
+    quiet = simulate(Estimator(_imm_params(p_stay_quiet=1 - 1e-12, p_stay_manoeuvre=1e-12,
+                                           mu_manoeuvre0=1e-12)), t, ui)
+    e_imm = y[:, _col("z_hat")] - z
+    e_quiet = quiet[:, _col("z_hat")] - z
+    win = (t >= 10) & (t < 12)
+
+    def rms(e, s):
+        return float(np.sqrt(np.mean(e[s] ** 2)))
+    assert rms(e_imm, win) < 0.5 * rms(e_quiet, win), (rms(e_imm, win), rms(e_quiet, win))
+    man = simulate(Estimator(_imm_params(sinkage_model=0, q_z=p.q_z_manoeuvre)), t, ui)
+    e_man = man[:, _col("z_hat")] - z
+    assert rms(e_imm, before) < 0.5 * rms(e_man, before), (rms(e_imm, before), rms(e_man, before))
+
+
+def test_imm_parameters_validated():
+    for bad in ({"p_stay_quiet": 1.0}, {"p_stay_manoeuvre": 0.0}, {"mu_manoeuvre0": 0.0},
+                {"q_z_quiet": 0.0}, {"q_z_manoeuvre": -1.0}, {"sinkage_model": 2}, {"z_init": 3}):
+        with pytest.raises(ParameterError):
+            EstimatorParams(**bad)
 
 
 @pytest.mark.parametrize("filter_type", [0, 1])
@@ -106,19 +275,47 @@ def test_ekf_and_ukf_agree_on_this_mildly_nonlinear_case():
     np.testing.assert_allclose(a[-1, :10], b[-1, :10], rtol=1e-3, atol=1e-5)
 
 
+def _same_arrays(a, b, path=""):
+    """Exact equality of two nested filter states (arrays bit for bit)."""
+    assert type(a) is type(b), path
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _same_arrays(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (u, v) in enumerate(zip(a, b)):
+            _same_arrays(u, v, f"{path}[{i}]")
+    elif isinstance(a, np.ndarray):
+        assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), path
+    else:
+        assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), path
+
+
+@pytest.mark.parametrize("sinkage_model", [0, 1])
 @pytest.mark.parametrize("filter_type", [0, 1])
-def test_extra_state_round_trip_is_exact(filter_type):
+def test_extra_state_round_trip_is_exact(filter_type, sinkage_model):
     t = np.arange(0.0, 4.01, 0.01)
-    ui, _, _ = _scenario(t, seed=5)
-    m = Estimator(EstimatorParams(filter_type=filter_type))
+    # a step in z at 2.5 s: the IMM's mode probabilities move after the save point
+    ui, _, _ = _scenario(t, seed=5, z=_z_step(t, t_step=2.5))
+    m = Estimator(EstimatorParams(filter_type=filter_type, sinkage_model=sinkage_model))
     x = m.initial_state()
     for k in range(200):
         x = m.advance(t[k], 0.01, x, ui[k])
     saved = (x.copy(), m.get_extra_state())
+    if sinkage_model == 1:
+        imm = saved[1]["imm"]
+        # every array of the IMM and of both sub-filters is in the state, as a copy
+        for key in ("mu", "M", "cbar", "omega", "likelihood", "x", "P", "x_prior", "P_prior", "x_post", "P_post"):
+            assert key in imm and imm[key] is not getattr(m.imm, key), key
+        for j in (QUIET, MANOEUVRE):
+            for key in ("x", "P", "F", "Q", "H", "R", "K", "y", "S", "SI", "x_prior", "P_prior"):
+                assert imm["filters"][j][key] is not getattr(m.imm.filters[j], key), (j, key)
     saved = copy.deepcopy(saved)
     runs = []
     for _ in range(2):
         m.set_extra_state(copy.deepcopy(saved[1]))
+        _same_arrays(m.get_extra_state(), saved[1])  # restored exactly
         xx = saved[0].copy()
         out = []
         for k in range(200, 400):
@@ -126,6 +323,17 @@ def test_extra_state_round_trip_is_exact(filter_type):
             out.append(m.outputs_of(t[k + 1], xx, ui[k]))
         runs.append(np.array(out))
     assert np.array_equal(runs[0], runs[1])
+    # and equal to the uninterrupted run (the save itself changes nothing)
+    ref = Estimator(EstimatorParams(filter_type=filter_type, sinkage_model=sinkage_model))
+    xr = ref.initial_state()
+    out = []
+    for k in range(400):
+        xr = ref.advance(t[k], 0.01, xr, ui[k])
+        if k >= 200:
+            out.append(ref.outputs_of(t[k + 1], xr, ui[k]))
+    assert np.array_equal(np.array(out), runs[0])
+    if sinkage_model == 1:
+        assert np.ptp(runs[0][:, _col("mu_manoeuvre")]) > 0.3  # the modes did switch after the save
 
 
 # -- FMU -----------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""`heactv evaluate-estimator`: JSON keys, filter better than raw, determinism, the chi-square band."""
+"""`heactv evaluate-estimator`: JSON keys, filter better than raw, determinism, the chi-square band,
+the tuning grid and its replay scores."""
 from __future__ import annotations
 
 import json
@@ -8,7 +9,9 @@ import pytest
 from scipy.stats import chi2
 
 from heactv.system.cli import main
-from heactv.system.estimation import TUNING_SEEDS, make_params, moving_average, nees_band
+from heactv.system.estimation import (IMM_KEYS, P_STAY_MANOEUVRE_GRID, P_STAY_QUIET_GRID, Q_SLIP_GRID,
+                                      Q_Z_GRID, Q_Z_MANOEUVRE_GRID, Q_Z_QUIET_GRID, TUNING_SEEDS, make_params,
+                                      moving_average, nees_band, replay_scores, run_one, tuning_candidates)
 
 KEYS = ("runs", "slip_rmse_pp", "sinkage_rmse_mm", "raw_slip_rmse_pp", "raw_sinkage_rmse_mm",
         "moving_average_slip_rmse_pp", "moving_average_sinkage_rmse_mm", "nees_mean", "nees_band",
@@ -73,3 +76,35 @@ def test_moving_average_closed_form():
     y = np.arange(10, dtype=float)
     ma = moving_average(t, y, 0.3)
     np.testing.assert_allclose(ma, [0, 0.5, 1, 2, 3, 4, 5, 6, 7, 8], err_msg="trailing 3-sample mean")
+
+
+def test_tuning_candidates_vary_one_block_each():
+    base = {"q_slip": 1.0, "q_z": 1e-3, "sinkage_model": 1, "q_z_quiet": 3e-6}
+    cands = tuning_candidates(base)
+    n_imm = len(Q_Z_QUIET_GRID) * len(Q_Z_MANOEUVRE_GRID) * len(P_STAY_QUIET_GRID) * len(P_STAY_MANOEUVRE_GRID)
+    by = {g: [c for c in cands if c["_grid"] == g] for g in ("slip", "kf", "imm")}
+    assert (len(by["slip"]), len(by["kf"]), len(by["imm"])) == (len(Q_SLIP_GRID), len(Q_Z_GRID), n_imm)
+    assert sorted(c["q_slip"] for c in by["slip"]) == sorted(Q_SLIP_GRID)
+    assert all(c["sinkage_model"] == 1 and c["q_z_quiet"] == 3e-6 for c in by["slip"])
+    assert all(c["sinkage_model"] == 0 and c["q_slip"] == 1.0 for c in by["kf"])
+    assert all(c["sinkage_model"] == 1 and c["q_slip"] == 1.0 for c in by["imm"])
+    assert len({tuple(c[k] for k in IMM_KEYS) for c in by["imm"]}) == n_imm  # the full product
+    assert base == {"q_slip": 1.0, "q_z": 1e-3, "sinkage_model": 1, "q_z_quiet": 3e-6}  # not modified
+
+
+def test_replay_scores_reproduce_the_evaluation():
+    # the tuning's score of the default candidate on a run's record = that run's evaluation numbers
+    from heactv.system.default_system import SCENARIO, estimation_parameters
+    from heactv.system.estimation import _input_lead
+    r = run_one({"seed": 3, "distance_m": 8.0, "keep_columns": True})
+    base = estimation_parameters(SCENARIO, {"r_sprocket": 0.1})["estimator"]
+    cand = {**base, "_grid": "imm", "_key": "default"}
+    sc = replay_scores({"cols": r["cols"], "input_lead": _input_lead(r["algorithm"]),
+                        "candidates": [cand, {**cand, "sinkage_model": 0}]})
+    np.testing.assert_allclose(1000 * np.sqrt(sc[0]["sse_z"] / sc[0]["n_z"]), r["sinkage_rmse_mm"], rtol=1e-12,
+                               err_msg="sinkage RMSE: replay score vs the FMU run's")
+    np.testing.assert_allclose(100 * np.sqrt(sc[0]["sse_slip"] / sc[0]["n_slip"]), r["slip_rmse_pp"], rtol=1e-12,
+                               err_msg="slip RMSE: replay score vs the FMU run's")
+    # the sinkage model does not touch the slip (decoupled blocks)
+    assert sc[1]["sse_slip"] == sc[0]["sse_slip"]
+    assert len(r["mu_manoeuvre"]) == len(r["z"]) and 0.0 < np.max(r["mu_manoeuvre"]) <= 1.0
