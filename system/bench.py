@@ -272,6 +272,8 @@ def bench_realtime(system, horizon: float) -> dict[str, Any]:
         # the default scenario as `heactv run` runs it: sensors, estimator, Gauss-Seidel
         from .default_system import default_system
         full = default_system(estimation=True)
+        # warm-up like the plain system's (the FMUs' first import of filterpy is not a step cost)
+        Master(full, step=step, stop_time=10 * step, keep_in_memory=False).run()
         r3 = Master(full, step=step, stop_time=horizon, keep_in_memory=False,
                     algorithm=full.metadata["algorithm"]).run()
         out["realtime_factor_default_scenario"] = horizon / r3.wall_time_s

@@ -557,8 +557,19 @@ class Master:
         done: set[tuple[str, str]] = set()
         if self.output_sampling == "after-step" and self._stepping:
             # libcosim's semantics: outputs sampled right after doStep, then transferred
-            self._read_outputs([c for c in self.names if c in due], t)
-            self._set_inputs([c for c in self.names if c in due], t)
+            comps = [c for c in self.names if c in due]
+            ports = self._ports_after_step
+            if ports is False:
+                ports = self._ports_after_step = self._component_ports()
+            if ports is None:
+                self._read_outputs(comps, t)
+                self._set_inputs(comps, t)
+                return
+            for c in comps:   # batched: one fmi2GetReal per component, then one fmi2SetReal
+                self._run_plan(ports[c][1], t)
+            for c in comps:
+                if ports[c][0] is not None:
+                    self._run_plan(ports[c][0], t)
             return
         plan = self._plans.get(frozenset(due), False) if hasattr(self, "_plans") else None
         if plan is False:
@@ -789,6 +800,7 @@ class Master:
                 res.csv_path = self.out
             self._instantiate()
             self._plans: dict[frozenset, Any] = {}   # batched exchange plans (_exchange_plan)
+            self._ports_after_step = False           # batched after-step ports (_component_ports)
             self.input_keys = {k for k in self.acc if self.fmus[k[0]].variables[k[1]].causality == "input"}
             self.published: dict[tuple[str, str], Any] = {}
             self.inputs_now: dict[tuple[str, str], Any] = {}

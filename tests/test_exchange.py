@@ -25,9 +25,11 @@ def system():
     return default_system(estimation=True)
 
 
-@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
-def test_batched_exchange_is_bit_identical(system, algorithm):
-    kw = dict(step=0.01, stop_time=1.0, algorithm=algorithm, keep_in_memory=True, stop_condition=None)
+@pytest.mark.parametrize("algorithm,sampling", [("jacobi", "consistent"), ("gauss-seidel", "consistent"),
+                                                ("jacobi", "after-step")])
+def test_batched_exchange_is_bit_identical(system, algorithm, sampling):
+    kw = dict(step=0.01, stop_time=1.0, algorithm=algorithm, keep_in_memory=True, stop_condition=None,
+              output_sampling=sampling)
     fast = Master(system, **kw).run()
     slow = _PerVariableMaster(system, **kw).run()
     assert fast.status == slow.status == "completed", (fast.reason, slow.reason)
