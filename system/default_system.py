@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import zipfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -219,10 +219,16 @@ def _fmu_is_current(path: Path, name: str) -> bool:
 
 
 def ensure_fmus(names=COMPONENTS, build_dir: str | Path | None = None, *, build: bool = True) -> dict[str, Path]:
-    """Paths of the FMUs ``names`` in ``build_dir``; (re)build those missing or stale."""
-    from heactv.fmus.build import SHIMS, build_fmu, default_build_dir
+    """Paths of the FMUs ``names`` in ``build_dir``; (re)build those missing or stale.
+
+    The build runs in a child Python process (:func:`build_in_subprocess`): a process that
+    built pythonfmu FMUs (pythonfmu's builder executes each shim to write its model
+    description) and then instantiated them aborted at exit with a corrupted heap in about
+    1 of 15 runs here (never when the build ran in another process, 0 of 40).
+    """
+    from heactv.fmus.build import SHIMS, default_build_dir
     out = Path(build_dir) if build_dir is not None else default_build_dir()
-    paths = {}
+    paths, stale = {}, []
     for n in names:
         if n not in SHIMS:
             raise FMUFileError(f"no FMU shim for component {n!r} (known: {', '.join(SHIMS)})")
@@ -230,9 +236,25 @@ def ensure_fmus(names=COMPONENTS, build_dir: str | Path | None = None, *, build:
         if not _fmu_is_current(p, n):
             if not build:
                 raise FMUFileError(f"FMU {p} is missing or stale; run `heactv build-fmus`")
-            p = build_fmu(n, out)
+            stale.append(n)
         paths[n] = p
+    if stale:
+        build_in_subprocess(stale, out)
     return paths
+
+
+def build_in_subprocess(names: Sequence[str], out: Path) -> None:
+    """Build the FMUs ``names`` into ``out`` with :func:`heactv.fmus.build.build_fmu`, in a
+    child process of the same interpreter; its error (the last lines) becomes FMUFileError."""
+    import subprocess
+    import sys
+    code = ("import sys\nfrom heactv.fmus.build import build_fmu\n"
+            "for n in sys.argv[2:]:\n    build_fmu(n, sys.argv[1])\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(out), *names], capture_output=True, text=True)
+    if proc.returncode != 0:
+        tail = " ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
+        raise FMUFileError(f"building the FMUs {', '.join(names)} into {out} failed "
+                           f"(exit {proc.returncode}): {tail}")
 
 
 def default_system(build_dir: str | Path | None = None, *, build: bool = True,

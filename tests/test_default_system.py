@@ -61,3 +61,14 @@ def test_short_run_tracks_speed():
                                1000 * np.sqrt(np.mean((cols["estimator.z_hat"][sel] - cols["vehicle.z"][sel]) ** 2)),
                                rtol=1e-12)
     assert e["estimator_sinkage_rmse_mm"] == summary["estimator_sinkage_rmse_mm"]
+
+
+def test_build_runs_in_a_child_process_and_reports_its_failure(tmp_path):
+    """Stale FMUs are built by a child process; a failing build is one FMUFileError that
+    names the FMUs, the folder and the child's error."""
+    from heactv.system.default_system import build_in_subprocess, ensure_fmus
+    from heactv.system.errors import FMUFileError
+    paths = ensure_fmus(["propeller"], tmp_path)
+    assert paths["propeller"].is_file() and paths["propeller"].parent == tmp_path
+    with pytest.raises(FMUFileError, match=r"building the FMUs no_such_shim into .* failed \(exit 1\): .*"):
+        build_in_subprocess(["no_such_shim"], tmp_path)
