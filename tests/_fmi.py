@@ -24,8 +24,11 @@ def build_module_fmu(name: str):
     """A module-scoped fixture building FMU ``name`` once: ``fmu = build_module_fmu("terrain")``."""
     @pytest.fixture(scope="module")
     def fixture(tmp_path_factory) -> Path:
-        from heactv.fmus.build import build_fmu
-        return build_fmu(name, tmp_path_factory.mktemp(f"{name}_fmu"))
+        # built by a child process, like heactv's own ensure_fmus (docs/reliability.md)
+        from heactv.system.default_system import build_in_subprocess
+        d = tmp_path_factory.mktemp(f"{name}_fmu")
+        build_in_subprocess([name], d)
+        return d / f"{name}.fmu"
     return fixture
 
 
@@ -33,9 +36,10 @@ def build_module_fmus(*names: str):
     """A module-scoped fixture building several FMUs into one folder: {name: path}."""
     @pytest.fixture(scope="module")
     def fixture(tmp_path_factory) -> dict[str, Path]:
-        from heactv.fmus.build import build_fmu
+        from heactv.system.default_system import build_in_subprocess
         d = tmp_path_factory.mktemp(f"{names[0]}_fmu")
-        return {name: build_fmu(name, d) for name in names}
+        build_in_subprocess(list(names), d)
+        return {name: d / f"{name}.fmu" for name in names}
     return fixture
 
 
