@@ -184,18 +184,19 @@ def test_stable_and_accurate_at_macro_steps_up_to_20ms(h):
 
 
 def test_accurate_on_a_heaving_plate():
-    """The reference case's heave and fan-command step: within 1 Pa of Radau at 10 ms."""
+    """The reference case's heave and fan-command step: each 10 ms step within 1 Pa of a Radau
+    step from the same state (local error; both restart from the Radau state)."""
     model, times, inputs = reference_case()
-    x = model.initial_state()
+    start = model.initial_state()
     worst = 0.0
     for k in range(len(times) - 1):
         u = inputs[k]
-        x = model.advance(times[k], times[k + 1] - times[k], x, u)
-        sol = solve_ivp(lambda t, xx: model.derivatives(t, xx, u), (times[k], times[k + 1]),
-                        ref if k else model.initial_state(), method="Radau", rtol=1e-11, atol=1e-9)
+        x = model.advance(times[k], times[k + 1] - times[k], start, u)
+        sol = solve_ivp(lambda t, xx, u=u: model.derivatives(t, xx, u), (times[k], times[k + 1]), start,
+                        method="Radau", rtol=1e-11, atol=1e-9)
         ref = sol.y[:, -1]
         worst = max(worst, abs(x[0] - ref[0]))
-        x = ref  # one-step (local) comparison: restart both from the reference
+        start = ref
     assert worst <= 1.0, f"local pressure error {worst:.3g} Pa above 1 Pa"
 
 
