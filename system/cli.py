@@ -239,6 +239,9 @@ def _run_system(system, args, out: Path | None, progress: bool, record=None):
         raise UsageError("no step size: give --step (the system does not define one)")
     stop = args.stop_time
     algorithm = args.algorithm or system.metadata.get("algorithm", "jacobi")
+    from .default_system import align_estimator_timing
+    # the adaptive master exchanges Jacobi-style
+    align_estimator_timing(system, "jacobi" if algorithm == "adaptive" else algorithm, step)
     iterate = bool(getattr(args, "iterate_loops", False) or system.metadata.get("iterate_loops", False))
     if algorithm == "adaptive":  # error-controlled step (heactv.system.adaptive)
         from .adaptive import AdaptiveMaster

@@ -153,13 +153,47 @@ def scenario_parameters(scenario: Mapping[str, Any] = SCENARIO) -> dict[str, dic
     return params
 
 
+#: the default scenario's co-simulation algorithm (docs/accuracy.md chose it)
+DEFAULT_ALGORITHM = "gauss-seidel"
+
+
+def estimator_input_delay(algorithm: str, step: float) -> float:
+    """The estimator's ``input_delay`` for ``algorithm`` at macro step ``step`` [s].
+
+    A sensor sample taken at the end of the sensors' step from ``t`` reaches the estimator
+    in the same step under Gauss-Seidel (the sensors step before the estimator: their
+    outputs feed it) and one step later under Jacobi (and the adaptive master, which
+    exchanges Jacobi-style): ``0`` and ``step``.  docs/estimation.md, "Timing".
+    """
+    return 0.0 if algorithm == "gauss-seidel" else float(step)
+
+
+def align_estimator_timing(system: System, algorithm: str, step: float | None = None) -> None:
+    """Give the default system's estimator the ``input_delay`` of ``algorithm`` and ``step``.
+
+    Only when the estimator still has the value :func:`default_system` gave it (a value
+    set by the user, e.g. ``--set estimator.input_delay=...``, is kept), and only for a
+    system built by :func:`default_system` with estimation (``metadata["estimator_input_delay"]``).
+    Called where a run picks its algorithm: ``heactv run``, :func:`run_default`, sweeps.
+    """
+    auto = system.metadata.get("estimator_input_delay")
+    comp = system.components.get("estimator")
+    if auto is None or comp is None or float(comp.parameters.get("input_delay", auto)) != float(auto):
+        return
+    new = estimator_input_delay(algorithm, step if step is not None else system.step)
+    comp.parameters["input_delay"] = new
+    system.metadata["estimator_input_delay"] = new
+
+
 def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
-                          vehicle_params: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+                          vehicle_params: Mapping[str, Any] | None = None,
+                          algorithm: str = DEFAULT_ALGORITHM) -> dict[str, dict[str, Any]]:
     """Parameters of the ``sensors`` and ``estimator`` components from ``scenario["estimation"]``.
 
     Shared quantities (sigmas, rates, accelerometer noise and bias random walk, t0, the
     sprocket radius of the vehicle) come from one place, so the estimator's models match
-    the sensors.
+    the sensors.  The estimator's ``input_delay`` follows ``algorithm``
+    (:func:`estimator_input_delay`).
     """
     from heactv.components.sensors import SOURCES
     from heactv.components.vehicle import VehicleParams
@@ -189,8 +223,8 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
         "sigma_a": sig["a_x"], "rate_v": rate["v"], "rate_omega": rate["omega_sprocket"],
         "rate_z": rate["z"], "q_bias": a_x_bias_q,
         "q_slip": float(est["q_slip"]), "q_z": float(est["q_z"]),
-        # a sensor sample taken at t_k reaches the estimator at the next communication point
-        "input_delay": float(scenario["step_s"]),
+        # when a sensor sample reaches the estimator: same step (Gauss-Seidel) or next (Jacobi)
+        "input_delay": estimator_input_delay(algorithm, float(scenario["step_s"])),
     }
     for k in ("v_min_encoder", "slip_min", "slip_max", "v0", "slip0", "z0", "std_v0", "std_slip0", "std_z0", "std_z_dot0", "std_bias0",
               "ukf_alpha", "ukf_beta", "ukf_kappa"):
@@ -282,7 +316,7 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     params = scenario_parameters(scenario)
     rates: dict[str, int] = {}
     if estimation:
-        params.update(estimation_parameters(scenario, params.get("vehicle")))
+        params.update(estimation_parameters(scenario, params.get("vehicle"), DEFAULT_ALGORITHM))
         rates["estimator"] = _rate_multiple(params["estimator"]["rate"], step)
     for n in names:
         s.components[n] = Component(n, fmus[n], dict(params.get(n, {})), rate=rates.get(n, 1))
@@ -303,7 +337,9 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     # docs/accuracy.md: at 10 ms Jacobi's cushion-pressure error is 7.7 % of its peak
     # (out of tolerance) and Jacobi breaks down at 20 ms; Gauss-Seidel at 10 ms is within
     # tolerance at the same cost
-    s.metadata["algorithm"] = "gauss-seidel"
+    s.metadata["algorithm"] = DEFAULT_ALGORITHM
+    if estimation:
+        s.metadata["estimator_input_delay"] = params["estimator"]["input_delay"]
     s.metadata["stop_condition"] = f"vehicle.x >= {float(scenario['distance_m']):g}"
     s.metadata["summary"] = "default"
     s.metadata["estimation"] = bool(estimation)
@@ -410,6 +446,7 @@ def run_default(*, build_dir: str | Path | None = None, out: str | Path | None =
     s = default_system(build_dir, scenario=scenario, estimation=estimation)
     for k, v in (overrides or {}).items():
         s.set(k, v)
+    align_estimator_timing(s, algorithm or s.metadata["algorithm"], step or s.step)
     master_kwargs.setdefault("iterate_loops", s.metadata.get("iterate_loops", False))
     m = Master(s, step=step or s.step, stop_time=stop_time, algorithm=algorithm or s.metadata["algorithm"], out=out,
                stop_condition=master_kwargs.pop("stop_condition", s.metadata.get("stop_condition")),

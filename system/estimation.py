@@ -197,7 +197,7 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
     t = cols["time"]
     vp = VehicleParams()
-    ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket})["estimator"]
+    ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket}, algorithm)["estimator"]
     rep = replay_estimator(cols, ep, input_lead=_input_lead(algorithm))
     # the replay must reproduce the FMU's outputs (same code, same inputs)
     from heactv.components.estimator import Estimator

@@ -424,6 +424,8 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
         step = task["step"] or system.step
         if step is None:
             raise UsageError("no step size: give sweep.step (the system does not define one)")
+        from .default_system import align_estimator_timing
+        align_estimator_timing(system, task["algorithm"], step)
         m = Master(system, step=step, stop_time=task["stop_time"], algorithm=task["algorithm"],
                    stop_condition=cond, iterate_loops=bool(system.metadata.get("iterate_loops", False)),
                    record=task.get("record"))

@@ -35,7 +35,9 @@ def test_parameters_from_one_place():
                                                                 s.z_sigma, s.a_x_sigma)
     assert (e.rate_v, e.rate_omega, e.rate_z) == (s.v_rate, s.omega_sprocket_rate, s.z_rate)
     assert e.q_bias == s.a_x_bias_q and e.t0 == s.t0
-    assert e.input_delay == SCENARIO["step_s"]
+    assert e.input_delay == 0.0  # Gauss-Seidel, the default: a sample reaches the estimator in its step
+    ej = EstimatorParams(**estimation_parameters(SCENARIO, algorithm="jacobi")["estimator"])
+    assert ej.input_delay == SCENARIO["step_s"]  # Jacobi: one communication step later
 
 
 def test_no_algebraic_loop(system):
@@ -72,3 +74,21 @@ def test_build_runs_in_a_child_process_and_reports_its_failure(tmp_path):
     assert paths["propeller"].is_file() and paths["propeller"].parent == tmp_path
     with pytest.raises(FMUFileError, match=r"building the FMUs no_such_shim into .* failed \(exit 1\): .*"):
         build_in_subprocess(["no_such_shim"], tmp_path)
+
+
+def test_estimator_timing_follows_the_algorithm(system):
+    """heactv run / run_default / sweeps give the estimator the input_delay of the algorithm
+    they run; a value the user set is kept."""
+    from heactv.system.default_system import align_estimator_timing
+    s = system.copy()
+    assert s.components["estimator"].parameters["input_delay"] == 0.0
+    align_estimator_timing(s, "jacobi", 0.005)
+    assert s.components["estimator"].parameters["input_delay"] == 0.005
+    align_estimator_timing(s, "gauss-seidel")
+    assert s.components["estimator"].parameters["input_delay"] == 0.0
+    s.set("estimator.input_delay", 0.02)  # the user's value
+    align_estimator_timing(s, "jacobi")
+    assert s.components["estimator"].parameters["input_delay"] == 0.02
+    plain = default_system(estimation=False)
+    align_estimator_timing(plain, "jacobi")  # no estimator: nothing to do
+    assert "estimator" not in plain.components
