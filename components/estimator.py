@@ -99,9 +99,10 @@ class EstimatorParams(Parameters):
     rate_omega: float = param(100.0, "Hz", "sensors.py omega_sprocket_rate", low=0.0, low_open=True,
                               doc="encoder rate")
     rate_z: float = param(20.0, "Hz", "sensors.py z_rate", low=0.0, low_open=True, doc="ultrasonic rate")
-    input_delay: float = param(0.0, "s", "assumption: 0 for a host that passes values within the step; "
-                               "the communication step in the default system (the sensors' output of sample "
-                               "k reaches the estimator one step after t_k)", low=0.0,
+    input_delay: float = param(0.0, "s", "assumption: 0 for a host that passes values within the step "
+                               "(Gauss-Seidel with the sensors first: the default system); the communication "
+                               "step under Jacobi (the sensors' output of sample k reaches the estimator one "
+                               "step after t_k); heactv.system.default_system.estimator_input_delay", low=0.0,
                                doc="transport delay of the measurements: sample k of a sensor is taken as "
                                    "arrived at t0 + k T_m + input_delay")
     v_min_encoder: float = param(0.0, "m/s", "assumption: slip is ill-defined near standstill (the "
