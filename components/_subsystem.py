@@ -135,26 +135,27 @@ class Subsystem:
             for k in range(n):
                 x = self.update_discrete(t0 + (k + 1) * dt, x, u)
             return x
-        f = self.derivatives
         if self.scalar_state:
-            return self._advance_scalar(t0, dt, n, x, u)
-        for k in range(n):
-            t = t0 + k * dt
-            # classical RK4, inputs held (zero-order hold)
-            k1 = f(t, x, u)
-            k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1, u)
-            k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2, u)
-            k4 = f(t + dt, x + dt * k3, u)
-            x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            x = self.update_discrete(t0 + (k + 1) * dt, x, u)
+            x = self._rk4_scalar(t0, dt, n, x, u)
+        else:
+            f = self.derivatives
+            for k in range(n):
+                t = t0 + k * dt
+                # classical RK4, inputs held (zero-order hold)
+                k1 = f(t, x, u)
+                k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1, u)
+                k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2, u)
+                k4 = f(t + dt, x + dt * k3, u)
+                x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                x = self.update_discrete(t0 + (k + 1) * dt, x, u)
         if not np.all(np.isfinite(x)):
             bad = [s.name for s, v in zip(self.states, x) if not math.isfinite(v)]
             raise ModelError(f"{type(self).__name__}: state {', '.join(bad)} became non-finite "
                              f"in the step from t={t0!r} s with h={h!r} s")
         return x
 
-    def _advance_scalar(self, t0: float, dt: float, n: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """:meth:`advance`'s RK4 on Python floats (``scalar_state`` subsystems)."""
+    def _rk4_scalar(self, t0: float, dt: float, n: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """:meth:`advance`'s ``n`` RK4 sub-steps on Python floats (``scalar_state`` subsystems)."""
         f = self.derivatives
         ul = [float(v) for v in u]
         xl = [float(v) for v in x]
@@ -169,12 +170,7 @@ class Subsystem:
             k4 = f(t + dt, [a + dt * b for a, b in zip(xl, k3)], ul).tolist()
             xl = [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(xl, k1, k2, k3, k4)]
             xl = self.update_discrete(t0 + (k + 1) * dt, xl, ul)
-        x = np.array(xl, dtype=float)
-        if not np.all(np.isfinite(x)):
-            bad = [s.name for s, v in zip(self.states, x) if not math.isfinite(v)]
-            raise ModelError(f"{type(self).__name__}: state {', '.join(bad)} became non-finite "
-                             f"in the step from t={t0!r} s with h={dt * n!r} s")
-        return x
+        return np.array(xl, dtype=float)
 
     # -- conveniences ------------------------------------------------------------------
     @classmethod
