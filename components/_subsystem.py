@@ -28,7 +28,7 @@ import numpy as np
 from .errors import HeactvError, ModelError
 from ._params import Parameters
 
-__all__ = ["Signal", "Subsystem", "simulate"]
+__all__ = ["Signal", "Subsystem", "simulate", "all_finite"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,15 @@ class Signal:
     unit: str
     description: str
     start: float = 0.0
+
+
+def all_finite(values: Sequence[float]) -> bool:
+    """True when every value of the (Python float) sequence is finite.
+
+    One sum instead of a per-element test: a sum is finite only if every term is; a
+    non-finite sum (an inf/nan term, or finite terms whose sum overflows) is then checked
+    element by element."""
+    return math.isfinite(sum(values)) or all(math.isfinite(v) for v in values)
 
 
 class Subsystem:
@@ -130,35 +139,41 @@ class Subsystem:
             raise ModelError(f"{type(self).__name__}: step size must be > 0, got {h!r}")
         n = max(1, math.ceil(h / self.max_step - 1e-9))
         dt = h / n
+        if self.scalar_state and self.continuous:
+            xl = self._rk4_scalar(t0, dt, n, x, u)
+            if not all_finite(xl):
+                self._non_finite(xl, t0, h)
+            return np.array(xl, dtype=float)
         x = np.array(x, dtype=float)
         if not self.continuous:
             for k in range(n):
                 x = self.update_discrete(t0 + (k + 1) * dt, x, u)
             return x
-        if self.scalar_state:
-            x = self._rk4_scalar(t0, dt, n, x, u)
-        else:
-            f = self.derivatives
-            for k in range(n):
-                t = t0 + k * dt
-                # classical RK4, inputs held (zero-order hold)
-                k1 = f(t, x, u)
-                k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1, u)
-                k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2, u)
-                k4 = f(t + dt, x + dt * k3, u)
-                x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-                x = self.update_discrete(t0 + (k + 1) * dt, x, u)
-        if not np.all(np.isfinite(x)):
-            bad = [s.name for s, v in zip(self.states, x) if not math.isfinite(v)]
-            raise ModelError(f"{type(self).__name__}: state {', '.join(bad)} became non-finite "
-                             f"in the step from t={t0!r} s with h={h!r} s")
+        f = self.derivatives
+        for k in range(n):
+            t = t0 + k * dt
+            # classical RK4, inputs held (zero-order hold)
+            k1 = f(t, x, u)
+            k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1, u)
+            k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2, u)
+            k4 = f(t + dt, x + dt * k3, u)
+            x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = self.update_discrete(t0 + (k + 1) * dt, x, u)
+        if not all_finite(x.tolist()):
+            self._non_finite(x, t0, h)
         return x
 
-    def _rk4_scalar(self, t0: float, dt: float, n: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _non_finite(self, x, t0: float, h: float) -> None:
+        bad = [s.name for s, v in zip(self.states, x) if not math.isfinite(v)]
+        raise ModelError(f"{type(self).__name__}: state {', '.join(bad)} became non-finite "
+                         f"in the step from t={t0!r} s with h={h!r} s")
+
+    def _rk4_scalar(self, t0: float, dt: float, n: int, x, u) -> list[float]:
         """:meth:`advance`'s ``n`` RK4 sub-steps on Python floats (``scalar_state`` subsystems)."""
         f = self.derivatives
-        ul = [float(v) for v in u]
-        xl = [float(v) for v in x]
+        # ndarray.tolist() gives Python floats of the same values (faster than float() each)
+        ul = u.tolist() if isinstance(u, np.ndarray) else [float(v) for v in u]
+        xl = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
         half = 0.5 * dt
         sixth = dt / 6.0
         for k in range(n):
@@ -170,7 +185,7 @@ class Subsystem:
             k4 = f(t + dt, [a + dt * b for a, b in zip(xl, k3)], ul).tolist()
             xl = [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(xl, k1, k2, k3, k4)]
             xl = self.update_discrete(t0 + (k + 1) * dt, xl, ul)
-        return np.array(xl, dtype=float)
+        return xl
 
     # -- conveniences ------------------------------------------------------------------
     @classmethod

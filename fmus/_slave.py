@@ -46,7 +46,7 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from ..components._subsystem import Subsystem
+from ..components._subsystem import Subsystem, all_finite
 from ..components.errors import HeactvError, ParameterError
 from ._units import base_units
 
@@ -242,7 +242,7 @@ class SubsystemSlave(Fmi2Slave):
             x = self._model.advance(current_time, step_size, self._x, self._u)
             t = current_time + step_size
             y = self._model.outputs_of(t, x, self._u)
-            if not np.all(np.isfinite(y)):
+            if not all_finite(y.tolist()):
                 bad = [s.name for s, v in zip(self.model_class.outputs, y) if not math.isfinite(v)]
                 raise HeactvError(f"output {', '.join(bad)} is non-finite at t={t!r} s")
         except HeactvError as exc:

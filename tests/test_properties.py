@@ -143,3 +143,28 @@ def test_energy_balance_closes(soc0, cmd, F, P_fan, P_prop):
     delivered = float(np.trapezoid(loads, dx=h))
     np.testing.assert_allclose(y["E_drawn"] + y["E_charged"], delivered, rtol=2e-3, atol=0.05,
                                err_msg="energy balance of the electrical system")
+
+
+@settings(**SETTINGS)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=20))
+def test_all_finite_equals_the_elementwise_test(xs):
+    """The one-sum finiteness test of Subsystem.advance and the FMUs' doStep agrees with
+    numpy's element-wise test, including finite values whose sum overflows."""
+    from heactv.components._subsystem import all_finite
+    assert all_finite(xs) == bool(np.all(np.isfinite(np.array(xs, dtype=float)))), xs
+    assert all_finite([1e308, 1e308, -1.0]) is True
+    assert all_finite([1e308, float("nan")]) is False
+
+
+def test_advance_names_the_non_finite_state():
+    """Both RK4 paths (Python floats and arrays) refuse a non-finite state, naming it."""
+    import pytest
+    from heactv.components.errors import ModelError
+    from heactv.components.vehicle import VehicleBody
+    model = VehicleBody()
+    u = model.default_inputs()
+    u[0] = np.nan     # F_traction: the speed and position become NaN
+    for scalar in (True, False):
+        model.scalar_state = scalar
+        with pytest.raises(ModelError, match=r"state x, v became non-finite in the step from t=0.0 s"):
+            model.advance(0.0, 0.01, model.initial_state(), u)
