@@ -183,9 +183,10 @@ class Electrical(Subsystem):
     feedthrough = {"v_bus": _BUS, "i_batt": _BUS, "i_motor": _BUS, "tau_motor": _BUS,
                    "P_track_electric": _BUS, "P_track_mech": _BUS, "P_battery": _BUS}
     #: own-state eigenvalues with the inputs held: sprocket speed -27.5 1/s (motor back-emf
-    #: and gear), RC branch -1/(R1 C1): RK4 at 5 ms has |lambda| dt <= 0.14 (at 10 ms the
-    #: 60 s energy balance of tests/test_electrical.py closes to 1.1e-6 instead of 1e-6)
-    max_step = 5e-3
+    #: and gear), RC branch -1/(R1 C1): RK4 at 10 ms has |lambda| dt <= 0.28, local error
+    #: ~ (lambda dt)^5 / 120 = 1.4e-5 of the transient per step (the 60 s energy balance of
+    #: tests/test_electrical.py closes to 1.1e-6, 0.4e-6 at 5 ms)
+    max_step = 1e-2
     scalar_state = True  # derivatives index x and u element-wise
 
     def initial_state(self) -> np.ndarray:

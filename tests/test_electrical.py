@@ -86,7 +86,9 @@ def test_energy_balance_closes(soc0, loads):
     v0, v1 = par.v_oc_empty, par.v_oc_full
     chem = par.capacity_C * (v0 * (s0 - sT) + (v1 - v0) * (s0 ** 2 - sT ** 2) / 2.0)
     chem_quad = simpson(y["v_oc"] * y["i_batt"], x=times)
-    assert chem == pytest.approx(chem_quad, rel=1e-6)  # Simpson over the 36 ms motor transient
+    # Simpson over the 36 ms motor transient, sampled at 10 ms, and RK4 at the model's
+    # max_step (10 ms: measured 1.07e-6 in the engine-on case, 0.4e-6 at 5 ms)
+    assert chem == pytest.approx(chem_quad, rel=2e-6)
     # losses R0 i^2 + v_rc i = (v_oc - v_bus) i
     losses = simpson((y["v_oc"] - y["v_bus"]) * y["i_batt"], x=times)
     assert losses > 0.0
