@@ -488,6 +488,7 @@ class Master:
                 raise UsageError(f"stop condition {self.stop_condition}: unknown variable "
                                  f"{self.stop_condition.variable!r}")
         self.names = list(sysm.components)
+        self._names_frozen = frozenset(self.names)
         self.src_of: dict[tuple[str, str], tuple[str, str]] = {
             (c.dst_component, c.dst_variable): (c.src_component, c.src_variable) for c in sysm.connections}
         # output ports in direct-feedthrough dependency order (SCCs = loops)
@@ -552,12 +553,9 @@ class Master:
     def _exchange(self, due: Iterable[str], t: float) -> None:
         """At communication point ``t`` for the components in ``due``: set their inputs from
         the published values and read (publish) their outputs, in feedthrough order."""
-        due = set(due)
-        pub = self.published
-        done: set[tuple[str, str]] = set()
         if self.output_sampling == "after-step" and self._stepping:
             # libcosim's semantics: outputs sampled right after doStep, then transferred
-            comps = [c for c in self.names if c in due]
+            comps = self.names if due is self.names else [c for c in self.names if c in set(due)]
             ports = self._ports_after_step
             if ports is False:
                 ports = self._ports_after_step = self._component_ports()
@@ -571,12 +569,16 @@ class Master:
                 if ports[c][0] is not None:
                     self._run_plan(ports[c][0], t)
             return
-        plan = self._plans.get(frozenset(due), False) if hasattr(self, "_plans") else None
+        fdue = self._names_frozen if due is self.names else frozenset(due)
+        plan = self._plans.get(fdue, False) if hasattr(self, "_plans") else None
         if plan is False:
-            plan = self._plans[frozenset(due)] = self._exchange_plan(due)
+            plan = self._plans[fdue] = self._exchange_plan(set(fdue))
         if plan is not None:
             self._run_plan(plan, t)
             return
+        due = set(fdue)
+        pub = self.published
+        done: set[tuple[str, str]] = set()
         for scc in self.port_order:
             for key in scc:
                 c = key[0]
@@ -865,6 +867,8 @@ class Master:
         if isinstance(cond, StopCondition):
             ckey = tuple(split_name(cond.variable))
         ports = self._component_ports() if self.algorithm != "jacobi" else None
+        names = self.names
+        uniform = not self.loop_components and all(self.rates[n] == 1 for n in names)
         res.status = "running"
         k = 0
         while True:
@@ -886,7 +890,12 @@ class Master:
             if self._interrupt:
                 res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
                 break
-            if self.algorithm == "jacobi":
+            if self.algorithm == "jacobi" and uniform:
+                # every component at the macro step, no algebraic loop: the common case
+                for n in names:
+                    self._do_step(n, t, h)
+                self._exchange(names, start + (k + 1) * h)
+            elif self.algorithm == "jacobi":
                 due = [n for n in self.names if k % self.rates[n] == 0]
                 loop_due = [n for n in due if n in self.loop_components]
                 for n in due:
