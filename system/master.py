@@ -635,13 +635,18 @@ class Master:
         pos = {n: i for i, n in enumerate(nodes)}
         ready = [n for n in nodes if indeg[n] == 0]
         groups: list[tuple[bool, str, list[tuple[str, str]]]] = []
+        left: dict[tuple[bool, str], int] = {}   # unscheduled ports per (direction, component)
+        for n in nodes:
+            left[(is_in[n], n[0])] = left.get((is_in[n], n[0]), 0) + 1
         while ready:
-            # the (component, direction) with the most ready ports goes next, all of them at once
+            # next: a (component, direction) all of whose remaining ports are ready (one call
+            # for all of them), else the one with the most ready ports; all ready ones at once
             count: dict[tuple[bool, str], int] = {}
             for n in ready:
                 count[(is_in[n], n[0])] = count.get((is_in[n], n[0]), 0) + 1
-            best = max(count, key=lambda g: (count[g], g[0], -min(pos[n] for n in ready
-                                                                   if (is_in[n], n[0]) == g)))
+            best = max(count, key=lambda g: (count[g] == left[g], count[g], g[0],
+                                             -min(pos[n] for n in ready if (is_in[n], n[0]) == g)))
+            left[best] -= count[best]
             batch = sorted((n for n in ready if (is_in[n], n[0]) == best), key=pos.__getitem__)
             ready = [n for n in ready if (is_in[n], n[0]) != best]
             groups.append((best[0], best[1], batch))
