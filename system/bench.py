@@ -3,13 +3,14 @@
 Figures (docs/performance.md has the definitions, the targets and the recorded numbers):
 
 * ``master_overhead_ratio``: time per macro-step of our master's stepping loop on the
-  plain default system (Jacobi) divided by that of the minimal bare FMI calls (each FMU's
-  fmi2SetReal of its connected inputs, fmi2DoStep, fmi2GetReal of its outputs, with
-  preallocated buffers, in a tight loop, same FMU instances kind, same step).  Target <= 1.25.
-  ``master_logic_ratio``: the same loop divided by the *same-calls floor*, the FMI call
-  sequence our loop makes in one step (with the re-reads of direct-feedthrough outputs after
-  their inputs change) recorded and replayed raw: the cost of the master's own logic.
-  ``*_gauss_seidel``: both for Gauss-Seidel (the default scenario's algorithm).
+  plain default system (Jacobi, outputs sampled after doStep: the loop makes exactly these
+  calls) divided by that of the minimal bare FMI calls (each FMU's fmi2SetReal of its
+  connected inputs, fmi2DoStep, fmi2GetReal of its outputs, with preallocated buffers, in a
+  tight loop, same FMU instances, same step).  Target <= 1.25.
+  ``*_consistent_jacobi`` and ``*_gauss_seidel``: the same for the default (consistent)
+  output sampling, whose step also re-reads the direct-feedthrough outputs after their inputs
+  change; ``master_logic_ratio*``: a loop divided by the *same-calls floor*, the FMI call
+  sequence it makes in one step recorded and replayed raw: the cost of the master's own logic.
 * ``libcosim_speed_ratio``: libcosim's stepping time on the same .ssp and step divided by
   ours.  libcosim runs in a child process (it unloads FMUs); both are timed around the
   stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master._run_loop`).
@@ -179,14 +180,29 @@ class _UnbatchedMaster(_TimedMaster):
         return None
 
 
+#: the loops measured by :func:`bench_overhead`: (key suffix, algorithm, output sampling)
+OVERHEAD_MODES = (("", "jacobi", "after-step"),
+                  ("_consistent_jacobi", "jacobi", None),
+                  ("_gauss_seidel", "gauss-seidel", None))
+
+
 def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
-    """Per algorithm (Jacobi: the figure of record; Gauss-Seidel: the default scenario's):
-    our loop vs the minimal floor (one set/doStep/get per FMU) and vs the same-calls floor."""
+    """Per stepping mode (:data:`OVERHEAD_MODES`): our loop vs the minimal floor (one
+    set/doStep/get per FMU) and vs the same-calls floor (the calls that mode makes).
+
+    The figure of record, ``master_overhead_ratio``, is Jacobi with the outputs sampled right
+    after ``doStep`` (libcosim's semantics): the loop then makes exactly the floor's calls, one
+    ``fmi2SetReal``, ``fmi2DoStep`` and ``fmi2GetReal`` per FMU.  The consistent modes (the
+    default sampling) also re-read the direct-feedthrough outputs after their inputs change,
+    which the minimal floor does not do; their ``master_logic_ratio*`` compare them with the
+    same calls made bare."""
     Master(system, step=step, stop_time=10 * step, keep_in_memory=False).run()   # warm-up (imports, caches)
     out: dict[str, Any] = {}
-    for alg, suffix in (("jacobi", ""), ("gauss-seidel", "_gauss_seidel")):
+    for suffix, alg, sampling in OVERHEAD_MODES:
         ours, bare, same, unbatched = [], [], [], []
         kw = dict(step=step, stop_time=n * step, keep_in_memory=False, algorithm=alg)
+        if sampling is not None:
+            kw["output_sampling"] = sampling
         calls = None
         for _ in range(repeats):   # alternate, keep the best of each (least disturbed)
             m = _TimedMaster(system, **kw)
@@ -199,7 +215,7 @@ def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
             f.run()
             same.append(f.loop_time / f.steps_timed)
             calls = f.calls_per_step
-            if alg == "jacobi":
+            if suffix == "_consistent_jacobi":
                 u = _UnbatchedMaster(system, **kw)
                 u.run()
                 unbatched.append(u.loop_time / n)
@@ -211,7 +227,7 @@ def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
         if unbatched:
             out["master_overhead_ratio_unbatched_exchange"] = min(unbatched) / min(bare)
             out["unbatched_step_ms"] = min(unbatched) * 1e3
-    rec = _TimedMaster(system, step=step, stop_time=n * step)   # with in-memory recording of every output
+    rec = _TimedMaster(system, step=step, stop_time=n * step)   # consistent Jacobi, every output recorded in memory
     rec.run()
     out["ours_recording_step_ms"] = rec.loop_time / n * 1e3
     out["master_overhead_ratio_recording"] = (rec.loop_time / n) / (out["bare_step_ms"] * 1e-3)
