@@ -18,6 +18,8 @@ sensor has arrived and its ``*_valid`` input is 1)::
     encoder       omega_m = v / (r (1 - i))              R = sigma_omega^2  (r omega (1 - i) = v)
     ultrasonic    z_m     = z                            R = sigma_z^2
 
+(the cushion pressure is an input of the sinkage model 2, below, not a measurement update).
+
 With GNSS lost, ``v`` and ``i`` enter only through the encoder's ratio ``v / (1 - i)``
 while ``v`` drifts with the bias-corrupted accelerometer: the slip becomes unobservable
 and ``slip_std`` grows.
@@ -32,6 +34,18 @@ by a Markov chain per estimator period (``M[i, j]`` = P(model j at k+1 | model i
     quiet       z_{k+1} = z_k + w_k, Var w = q_z_quiet T;  z_dot_{k+1} = 0     (sinkage at rest)
     manoeuvre   z_{k+1} = z_k + T z_dot_k, z_dot_{k+1} = z_dot_k; Q = q_z_manoeuvre [T^3/3 T^2/2; T^2/2 T]
     M = [[p_stay_quiet, 1 - p_stay_quiet], [1 - p_stay_manoeuvre, p_stay_manoeuvre]]
+
+``sinkage_model = 2`` (default): the same IMM, its quiet model driven by the measured cushion
+pressure ``p_m`` through the quasi-static heave balance ``s G(z) = W - A_C p_m`` (soil stiffness
+scale ``s`` unknown, :func:`track_load_shape`), whose differential at constant ``s`` is the input
+(:func:`pressure_sinkage_increment`)::
+
+    quiet       z_{k+1} = z_k + dz_p,k + w_k,   dz_p,k = -A_C (p_m,k - p_m,k-1) G(z_k) / ((W - A_C p_m,k) G'(z_k))
+
+(``p_m,k-1``: the last valid pressure sample; ``dz_p = 0`` before the first one and while the
+pressure is invalid).  The cushion controller raises the pressure when the sinkage grows, and
+the plant's sinkage follows the load within the heave time constant (~0.2 s), so the changes
+the cushion causes are explained instead of being absorbed by the random walk.
 
 Each estimator instant is one IMM epoch (mixing, prediction of both models, then the update
 with the ultrasonic sample or, without one, the mode probabilities ``mu = cbar``, i.e. every
@@ -68,7 +82,8 @@ from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, M
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
 
-__all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB", "QUIET", "MANOEUVRE"]
+__all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB", "QUIET", "MANOEUVRE", "track_load_shape",
+           "pressure_sinkage_increment"]
 
 #: indices of the filter state
 IV, II, IZ, IZD, IB = 0, 1, 2, 3, 4
@@ -121,21 +136,27 @@ class EstimatorParams(Parameters):
                        low=0.0, low_open=True, doc="white-noise acceleration intensity of the sinkage "
                                                    "(sinkage_model 0)")
     # sinkage: interacting multiple models (docs/estimation.md, "Sinkage: IMM")
-    sinkage_model: int = param(1, "1", "docs/estimation.md: the IMM follows the soft-patch steps without "
-                               "the single model's noise in between (tune() on the tuning seeds)",
-                               choices={0: "KF", 1: "IMM"},
-                               doc="sinkage block: one white-noise-acceleration model in the EKF/UKF (0) or "
-                                   "the IMM of a quiet and a manoeuvre model (1)")
-    q_z_quiet: float = param(3e-6, "m2/s", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+    sinkage_model: int = param(2, "1", "docs/estimation.md: the IMM follows the soft-patch steps without "
+                               "the single model's noise in between; the cushion-pressure input explains the "
+                               "sinkage changes the cushion causes (tune() on the tuning seeds: 3.95 -> 3.50 mm)",
+                               choices={0: "KF", 1: "IMM", 2: "IMM + cushion pressure"},
+                               doc="sinkage block: one white-noise-acceleration model in the EKF/UKF (0), the IMM "
+                                   "of a quiet and a manoeuvre model (1), or that IMM whose quiet model is driven "
+                                   "by the measured cushion pressure through the quasi-static load balance (2)")
+    q_z_quiet: float = param(1e-7, "m2/s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+                             "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                              low=0.0, low_open=True,
                              doc="IMM quiet model: random-walk intensity of z (z_dot = 0)")
-    q_z_manoeuvre: float = param(0.3, "m2/s3", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+    q_z_manoeuvre: float = param(0.3, "m2/s3", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+                                 "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                                  low=0.0, low_open=True,
                                  doc="IMM manoeuvre model: white-noise acceleration intensity of z")
-    p_stay_quiet: float = param(0.998, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+    p_stay_quiet: float = param(0.9998, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+                                "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                            low=0.0, high=1.0, low_open=True, high_open=True,
                            doc="IMM: probability of staying in the quiet model over one estimator period")
-    p_stay_manoeuvre: float = param(0.95, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds",
+    p_stay_manoeuvre: float = param(0.95, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+                                    "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                                low=0.0, high=1.0, low_open=True, high_open=True,
                                doc="IMM: probability of staying in the manoeuvre model over one estimator "
                                    "period")
@@ -146,6 +167,25 @@ class EstimatorParams(Parameters):
                         "first measurement", choices={0: "prior", 1: "first sample"},
                         doc="sinkage initialisation: the prior z0, std_z0 (0) or the first valid ultrasonic "
                             "sample, z = z_m with Var z = sigma_z^2 (1)")
+    # quasi-static load balance of the cushion-pressure input (sinkage_model 2); must match the plant
+    W: float = param(3433.5, "N", "vehicle.py VehicleParams.W (P1 Table 1, loaded); must equal the vehicle's "
+                     "weight", low=0.0, low_open=True, doc="vehicle weight (sinkage_model 2)")
+    A_C: float = param(0.544, "m2", "plenum.py PlenumParams.A_C (P1 Table 1, 0.80 x 0.68 m plate)", low=0.0,
+                       low_open=True, doc="cushion area: F_lift = A_C p_cushion (sinkage_model 2)")
+    track_B: float = param(0.254, "m", "terrain.py TerrainParams.B (P1 Table 1)", low=0.0, low_open=True,
+                           doc="width of one track (sinkage_model 2)")
+    track_L_YZ: float = param(1.0, "m", "terrain.py TerrainParams.L_YZ (P1 Table 1)", low=0.0, low_open=True,
+                              doc="track contact length at zero sinkage (sinkage_model 2)")
+    track_theta: float = param(30.0, "deg", "terrain.py TerrainParams.theta (assumption there)", low=0.0,
+                               high=90.0, low_open=True, high_open=True,
+                               doc="track approach angle (sinkage_model 2)")
+    track_R_rs: float = param(0.1, "m", "terrain.py TerrainParams.R_rs (= the sprocket radius)", low=0.0,
+                              doc="rear sprocket radius of the track entry segment (sinkage_model 2)")
+    soil_k_p: float = param(59650.0, "N/m3", "P2 Table 1 (Sarawak), the terrain's base soil; only m_m/k_p "
+                            "enters (the stiffness scale cancels)", low=0.0, low_open=True,
+                            doc="underlying peat stiffness of the pressure-sinkage shape (sinkage_model 2)")
+    soil_m_m: float = param(7420.0, "N/m3", "P2 Table 1 (Sarawak), the terrain's base soil", low=0.0,
+                            doc="surface mat stiffness of the pressure-sinkage shape (sinkage_model 2)")
     # initial estimate and its uncertainty
     v0: float = param(0.0, "m/s", "assumption: start at rest", doc="initial speed estimate")
     slip0: float = param(0.0, "1", "assumption", low=-0.5, high=0.9, doc="initial slip estimate")
@@ -163,6 +203,64 @@ class EstimatorParams(Parameters):
     ukf_beta: float = param(2.0, "1", "Wan & van der Merwe (2000): optimal for Gaussians", low=0.0,
                             doc="UKF beta")
     ukf_kappa: float = param(0.0, "1", "assumption", low=-4.0, doc="UKF kappa")
+
+
+#: the track load W - A_C p_m is floored at this fraction of W in the pressure input (the cushion never
+#: carries the whole weight in the scenarios; the floor only keeps the input finite for a bad sample)
+_LOAD_MIN_FRACTION = 0.1
+
+
+def track_load_shape(z: float, p: EstimatorParams) -> tuple[float, float]:
+    r"""Track ground force per unit soil-stiffness scale and its derivative, ``(G(z), G'(z))``.
+
+    The terrain's vertical track force at rest is ``F_s = A_t(z) p(z)`` (terrain.py: Wong's
+    law on the contact area with the entry segment, P1 Eqs. 5-6).  With a soil whose
+    stiffnesses are ``s k_p``, ``s m_m`` (s unknown) it is ``F_s = s G(z)`` with
+
+    .. math::
+
+        G(z) &= A_t(z)\,\Big(k_p z + \frac{4 m_m}{D_h} z^2\Big),\qquad
+        A_t(z) = 2B\Big(\frac{z}{\tan\theta} + L_{YZ} + R_{rs}\sin\theta\Big),\qquad
+        D_h = \frac{4 B L_{YZ}}{2 (L_{YZ} + B)} \\
+        G'(z) &= A_t(z)\Big(k_p + \frac{8 m_m}{D_h} z\Big) + \frac{2B}{\tan\theta}
+               \Big(k_p z + \frac{4 m_m}{D_h} z^2\Big)
+
+    ``z`` below 0 counts as 0 (then ``G = 0``, ``G' = A_t(0) k_p > 0``).
+    """
+    zc = max(float(z), 0.0)
+    th = math.radians(p.track_theta)
+    cot = math.cos(th) / math.sin(th)
+    # D_h = 4 B L / (2 (L + B))  (P1 Eq. 6, one track)
+    D_h = 4.0 * p.track_B * p.track_L_YZ / (2.0 * (p.track_L_YZ + p.track_B))
+    # A_t = 2 B (z cot(theta) + L_YZ + R_rs sin(theta))  (P1 Eq. 5)
+    A_t = 2.0 * p.track_B * (zc * cot + p.track_L_YZ + p.track_R_rs * math.sin(th))
+    # p(z) = k_p z + 4 m_m z^2 / D_h;  p'(z) = k_p + 8 m_m z / D_h  (P1 Eq. 6, Wong)
+    pz = p.soil_k_p * zc + 4.0 * p.soil_m_m / D_h * zc * zc
+    dpz = p.soil_k_p + 8.0 * p.soil_m_m / D_h * zc
+    # G = A_t p;  G' = A_t p' + (dA_t/dz) p,  dA_t/dz = 2 B cot(theta)
+    return A_t * pz, A_t * dpz + 2.0 * p.track_B * cot * pz
+
+
+def pressure_sinkage_increment(z: float, p_m: float, dp_m: float, p: EstimatorParams) -> float:
+    r"""Quasi-static sinkage change caused by a change ``dp_m`` of the cushion pressure ``p_m``.
+
+    At rest the heave balance is ``s G(z) = W - A_C p_m`` (vehicle.py: ``M dw/dt = W -
+    F_support - F_lift``, ``F_lift = A_C p``; :func:`track_load_shape`).  Differentiating at
+    constant soil scale ``s`` and eliminating ``s = (W - A_C p_m) / G(z)``:
+
+    .. math::
+
+        \Delta z = -\frac{A_C\,\Delta p_m}{s\,G'(z)}
+                  = -\frac{A_C\,\Delta p_m\,G(z)}{(W - A_C p_m)\,G'(z)}
+
+    so the unknown stiffness scale cancels: only the shape of the pressure-sinkage law
+    (``m_m / k_p`` and the track geometry) enters.  ``W - A_C p_m`` is floored at
+    ``0.1 W``.
+    """
+    G, dG = track_load_shape(z, p)
+    load = max(p.W - p.A_C * p_m, _LOAD_MIN_FRACTION * p.W)
+    # dz = -A_C dp G(z) / ((W - A_C p) G'(z))
+    return -p.A_C * dp_m * G / (load * dG)
 
 
 def _fx(x: np.ndarray, dt: float, a: float = 0.0) -> np.ndarray:
@@ -287,6 +385,8 @@ _MEAS = ("v", "omega", "z")
 #: positions in the state vector: the outputs, then the sample indices
 _N_OUT = 14
 _K_EST = 14
+#: positions of the last cushion-pressure sample and its flag in the state vector
+_P_PREV, _P_OK = 18, 19
 
 
 class Estimator(Subsystem):
@@ -313,6 +413,8 @@ class Estimator(Subsystem):
         Signal("k_v", "1", "index of the last GNSS sample used", -1.0),
         Signal("k_omega", "1", "index of the last encoder sample used", -1.0),
         Signal("k_z", "1", "index of the last ultrasonic sample used", -1.0),
+        Signal("p_prev", "Pa", "last valid cushion-pressure sample (sinkage_model 2)"),
+        Signal("p_prev_ok", "1", "1 once a valid cushion-pressure sample has been seen (sinkage_model 2)"),
     )
     inputs = (
         Signal("omega_sprocket_meas", "rad/s", "measured sprocket speed"),
@@ -323,6 +425,8 @@ class Estimator(Subsystem):
         Signal("a_x_valid", "1", "IMU valid (0/1)"),
         Signal("z_meas", "m", "measured sinkage"),
         Signal("z_valid", "1", "ultrasonic valid (0/1)"),
+        Signal("p_cushion_meas", "Pa", "measured cushion gauge pressure (sinkage_model 2)"),
+        Signal("p_cushion_valid", "1", "cushion pressure valid (0/1)"),
     )
     outputs = states[:_N_OUT]
     feedthrough = {}
@@ -383,6 +487,10 @@ class Estimator(Subsystem):
             kf.R = np.array([[p.sigma_z ** 2]])
             kf.x = x0[[IZ, IZD]].reshape(2, 1).copy()
             kf.P = P0[np.ix_([IZ, IZD], [IZ, IZD])].copy()
+            if p.sinkage_model == 2:
+                # input u = the quasi-static sinkage increment of the cushion pressure: x^- = F x + B u,
+                # B = [1, 0]^T in the quiet model (sinkage at rest follows the load), 0 in the manoeuvre model
+                kf.B = np.array([[1.0], [0.0]]) if len(filters) == QUIET else np.zeros((2, 1))
             filters.append(kf)
         mu0 = np.array([1.0 - p.mu_manoeuvre0, p.mu_manoeuvre0])
         imm = _SinkageIMM(filters, mu0, self._transition_matrix())
@@ -413,14 +521,14 @@ class Estimator(Subsystem):
             f.Q = Q
             f.R = self._R["v"].copy()
         self.filter = f
-        self.imm = self._make_imm(x0, P0) if p.sinkage_model == 1 else None
+        self.imm = self._make_imm(x0, P0) if p.sinkage_model in (1, 2) else None
         self.z_initialised = p.z_init == 0
         self.last_K = {m: np.zeros(5) for m in _MEAS}
 
     def initial_state(self) -> np.ndarray:
         self._reset_filter()
         x = np.zeros(len(self.states))
-        x[_K_EST:] = -1.0
+        x[_K_EST:_P_PREV] = -1.0
         self._publish(x)
         return x
 
@@ -440,7 +548,7 @@ class Estimator(Subsystem):
         self.last_K = copy.deepcopy(state["last_K"])
 
     # -- the filter steps -------------------------------------------------------------------------
-    def _predict(self, a_m: float) -> None:
+    def _predict(self, a_m: float, dz_p: float = 0.0) -> None:
         f = self.filter
         if self.params.filter_type == 0:
             # x^- = F x + B a_m ;  P^- = F P F^T + Q
@@ -452,8 +560,9 @@ class Estimator(Subsystem):
         f.P = 0.5 * (f.P + f.P.T)
         if self.imm is not None:
             # mixing: x_0j = sum_i omega_ij x_i,  P_0j = sum_i omega_ij (P_i + (x_i - x_0j)(x_i - x_0j)^T);
-            # then each model: x_j^- = F_j x_0j,  P_j^- = F_j P_0j F_j^T + Q_j
-            self.imm.predict()
+            # then each model: x_j^- = F_j x_0j + B_j dz_p,  P_j^- = F_j P_0j F_j^T + Q_j
+            # (B_j = 0 without the pressure input, sinkage_model 1)
+            self.imm.predict(u=np.array([[dz_p]]) if self.params.sinkage_model == 2 else None)
 
     def _update(self, m: str, z_m: float) -> float:
         if m == "z" and self.imm is not None:
@@ -562,10 +671,18 @@ class Estimator(Subsystem):
         x = x.copy()
         n_pred = k - k_last if k_last >= 0 else k
         a_m = float(u[4]) if u[5] > 0.5 else float(np.ravel(self.filter.x)[IB])  # no IMU: a = b (v held)
+        dz_p = 0.0
+        if p.sinkage_model == 2 and u[9] > 0.5 and math.isfinite(u[8]):
+            p_m = float(u[8])
+            if x[_P_OK] > 0.5 and self.z_initialised:
+                # quasi-static sinkage increment of the pressure change since the last valid sample:
+                # dz = -A_C dp G(z) / ((W - A_C p) G'(z)), at the last combined sinkage estimate
+                dz_p = pressure_sinkage_increment(float(self.imm.x[0, 0]), p_m, p_m - float(x[_P_PREV]), p)
+            x[_P_PREV], x[_P_OK] = p_m, 1.0
         for j in range(n_pred):
             if j > 0 and self.imm is not None:
                 self.imm.no_measurement()  # an instant passed without a sample: close its epoch
-            self._predict(a_m)
+            self._predict(a_m, dz_p if j == 0 else 0.0)
         values = {"omega": (u[0], u[1]), "v": (u[2], u[3]), "z": (u[6], u[7])}
         z_epoch_closed = False  # every instant is one IMM epoch, closed by the update or without a sample
         for j, m in enumerate(_MEAS):

@@ -85,7 +85,7 @@ SENSOR_CONNECTIONS: tuple[tuple[str, str], ...] = (
 #: the measurements (and their validity flags) into the estimator
 ESTIMATOR_CONNECTIONS: tuple[tuple[str, str], ...] = tuple(
     (f"sensors.{n}_{kind}", f"estimator.{n}_{kind}")
-    for n in ("omega_sprocket", "v", "a_x", "z") for kind in ("meas", "valid"))
+    for n in ("omega_sprocket", "v", "a_x", "z", "p_cushion") for kind in ("meas", "valid"))
 
 #: the controller's inputs with sensors and estimator (replace CONTROLLER_CONNECTIONS)
 ESTIMATED_CONTROLLER_CONNECTIONS: tuple[tuple[str, str], ...] = (
@@ -225,12 +225,26 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
         "q_slip": float(est["q_slip"]), "q_z": float(est["q_z"]),
         # when a sensor sample reaches the estimator: same step (Gauss-Seidel) or next (Jacobi)
         "input_delay": estimator_input_delay(algorithm, float(scenario["step_s"])),
+        # the quasi-static load balance of the pressure input (sinkage_model 2) with the plant's
+        # weight, cushion area, track geometry and base soil (only its m_m/k_p enters)
+        **load_balance_parameters(scenario),
     }
     for k in ("v_min_encoder", "slip_min", "slip_max", "v0", "slip0", "z0", "std_v0", "std_slip0", "std_z0", "std_z_dot0", "std_bias0",
               "ukf_alpha", "ukf_beta", "ukf_kappa"):
         if k in est:
             estimator[k] = float(est[k])
     return {"sensors": sensors, "estimator": estimator}
+
+
+def load_balance_parameters(scenario: Mapping[str, Any] = SCENARIO) -> dict[str, float]:
+    """The estimator's copy of the plant data its cushion-pressure input needs (sinkage_model 2):
+    the scenario's weight, the plenum's cushion area, the terrain's track geometry and base soil."""
+    from heactv.components.plenum import PlenumParams
+    from heactv.components.terrain import TerrainParams
+    tp, pp = TerrainParams(), PlenumParams()
+    return {"W": float(scenario["payload_weight_N"]), "A_C": float(pp.A_C), "track_B": float(tp.B),
+            "track_L_YZ": float(tp.L_YZ), "track_theta": float(tp.theta), "track_R_rs": float(tp.R_rs),
+            "soil_k_p": float(SOIL_SARAWAK["k_p"]), "soil_m_m": float(SOIL_SARAWAK["m_m"])}
 
 
 def _rate_multiple(rate_hz: float, step: float) -> int:

@@ -25,9 +25,9 @@ def _col(name):
     return Estimator.index("outputs")[name]
 
 
-def _scenario(t, seed=1, z=0.065, **sensor_params):
-    """Truth (ramp to 2.78 m/s at 0.5 m/s2, 2 % slip, 65 mm sinkage or the series ``z``) -> sensors
-    -> estimator inputs."""
+def _scenario(t, seed=1, z=0.065, p_cushion=1500.0, **sensor_params):
+    """Truth (ramp to 2.78 m/s at 0.5 m/s2, 2 % slip, 65 mm sinkage or the series ``z``, cushion
+    pressure ``p_cushion``) -> sensors -> estimator inputs."""
     v = np.minimum(0.5 * t, 2.78)
     a = np.where(0.5 * t < 2.78, 0.5, 0.0)
     slip = 0.02
@@ -37,12 +37,13 @@ def _scenario(t, seed=1, z=0.065, **sensor_params):
     U[:, 1] = v
     U[:, 2] = a
     U[:, 3] = z
+    U[:, 4] = p_cushion
     U[:, 5] = 12.0
     Y = simulate(S, t, U)
     o = Sensors.index("outputs")
     ui = np.column_stack([Y[:, o[n]] for n in (
         "omega_sprocket_meas", "omega_sprocket_valid", "v_meas", "v_valid",
-        "a_x_meas", "a_x_valid", "z_meas", "z_valid")])
+        "a_x_meas", "a_x_valid", "z_meas", "z_valid", "p_cushion_meas", "p_cushion_valid")])
     return ui, Y[:, o["a_x_bias"]], v
 
 
@@ -63,7 +64,7 @@ def test_linear_case_gain_equals_dlqe(filter_type, imm):
     p = EstimatorParams(filter_type=filter_type, rate_v=100.0, rate_z=100.0, sinkage_model=int(imm))
     m = _EqualModels(p) if imm else Estimator(p)
     t = np.arange(0.0, 30.0, 0.01)
-    u = np.zeros((len(t), 8))
+    u = np.zeros((len(t), 10))
     u[:, 3] = u[:, 5] = u[:, 7] = 1.0
     simulate(m, t, u)
     T, F, Q, _, _ = m._matrices()
@@ -92,7 +93,20 @@ def _z_step(t, t_step=10.0, z_low=0.065, z_high=0.105, rise=0.3):
     return z_low + (z_high - z_low) * np.clip((t - t_step) / rise, 0.0, 1.0)
 
 
-def _reference_imm(p, t, z_m, z_valid):
+def _ref_increment(p, z, p_m, dp):
+    """dz = -A_C dp G/((W - A_C p) G') with G from the terrain's own functions, G' by central differences."""
+    from heactv.components.terrain import hydraulic_diameter, pressure, track_area
+    D_h = hydraulic_diameter(p.track_B, p.track_L_YZ)
+
+    def G(zz):
+        return float(track_area(zz, p.track_B, p.track_L_YZ, p.track_theta, p.track_R_rs)
+                     * pressure(max(zz, 0.0), p.soil_k_p, p.soil_m_m, D_h))
+    h = 1e-7
+    dG = (G(z + h) - G(z - h)) / (2 * h)
+    return -p.A_C * dp * G(z) / ((p.W - p.A_C * p_m) * dG)
+
+
+def _reference_imm(p, t, z_m, z_valid, p_m=None):
     """The IMM of docs/estimation.md written out in numpy, independent of filterpy.
 
     Instants ``k = 0, 1, ...`` at ``t_k = k T`` (the component's grid); the ultrasonic sample
@@ -109,15 +123,22 @@ def _reference_imm(p, t, z_m, z_valid):
     x = [np.array([p.z0, 0.0]) for _ in range(2)]
     P = [np.diag([p.std_z0 ** 2, p.std_z_dot0 ** 2]) for _ in range(2)]
     initialised, k_z, nis, out = p.z_init == 0, -1, 0.0, []
+    xc_last, p_last = np.array([p.z0, 0.0]), None
     for k in range(len(t)):
         c = mu.copy()
+        # sinkage_model 2: the quiet model's input, from the pressure change and the last combined z
+        dz = 0.0
+        if p.sinkage_model == 2:
+            if p_last is not None and initialised:
+                dz = _ref_increment(p, xc_last[0], p_m[k], p_m[k] - p_last)
+            p_last = p_m[k]
         if k > 0:
             # c_j = sum_i M_ij mu_i;  mixing w_ij = M_ij mu_i / c_j;  then each model's prediction
             c = M.T @ mu
             w = M * mu[:, None] / c[None, :]
             x0 = [sum(w[i, j] * x[i] for i in range(2)) for j in range(2)]
             P0 = [sum(w[i, j] * (P[i] + np.outer(x[i] - x0[j], x[i] - x0[j])) for i in range(2)) for j in range(2)]
-            x = [F[j] @ x0[j] for j in range(2)]
+            x = [F[j] @ x0[j] + (np.array([dz, 0.0]) if j == 0 else 0.0) for j in range(2)]
             P = [F[j] @ P0[j] @ F[j].T + Q[j] for j in range(2)]
         mu = c  # without a sample: every likelihood 1
         kz = int(np.floor(k * T / Tz + 1e-9))
@@ -143,17 +164,21 @@ def _reference_imm(p, t, z_m, z_valid):
                 mu = c * lik / np.sum(c * lik)
         xc = sum(mu[j] * x[j] for j in range(2))
         Pc = sum(mu[j] * (P[j] + np.outer(x[j] - xc, x[j] - xc)) for j in range(2))
+        xc_last = xc
         out.append((xc[0], np.sqrt(Pc[0, 0]), mu[1], nis))
     return np.array(out)
 
 
+@pytest.mark.parametrize("sinkage_model", [1, 2])
 @pytest.mark.parametrize("z_init", [0, 1])
-def test_imm_equals_its_equations(z_init):
-    # the component's IMM (filterpy IMMEstimator inside the EKF) against the numpy reference
+def test_imm_equals_its_equations(z_init, sinkage_model):
+    # the component's IMM (filterpy IMMEstimator inside the EKF) against the numpy reference; with
+    # sinkage_model 2 the cushion pressure rises with the sinkage step (the controller's response)
     T = 0.01
     t = np.arange(0.0, 14.0, T)
-    ui, _, _ = _scenario(t, seed=11, z=_z_step(t), z_dropout_start=3.0, z_dropout_end=3.5)
-    p = _imm_params(z_init=z_init)
+    ui, _, _ = _scenario(t, seed=11, z=_z_step(t), z_dropout_start=3.0, z_dropout_end=3.5,
+                         p_cushion=1500.0 + 20000.0 * (_z_step(t) - 0.065))
+    p = _imm_params(z_init=z_init, sinkage_model=sinkage_model)
     m = Estimator(p)
     x = m.initial_state()
     got = []
@@ -163,10 +188,11 @@ def test_imm_equals_its_equations(z_init):
         y = m.outputs_of(t[k], x, ui[k])
         got.append((y[_col("z_hat")], y[_col("z_std")], y[_col("mu_manoeuvre")], y[_col("nis_z")]))
     got = np.array(got)
-    ref = _reference_imm(p, t, ui[:, 6], ui[:, 7])
+    ref = _reference_imm(p, t, ui[:, 6], ui[:, 7], ui[:, 8])
     for j, name in enumerate(("z_hat", "z_std", "mu_manoeuvre", "nis_z")):
         np.testing.assert_allclose(got[:, j], ref[:, j], rtol=1e-9, atol=1e-12,
-                                   err_msg=f"{name}: component vs the IMM equations (z_init={z_init})")
+                                   err_msg=f"{name}: component vs the IMM equations (z_init={z_init}, "
+                                           f"sinkage_model={sinkage_model})")
 
 
 @pytest.mark.parametrize("z_init", [0, 1])
@@ -204,7 +230,10 @@ def test_mode_probability_rises_at_a_step_in_z():
     t = np.arange(0.0, 20.0, 0.01)
     z = _z_step(t, t_step=10.0)
     ui, _, _ = _scenario(t, seed=14, z=z)
-    y = simulate(Estimator(_imm_params()), t, ui)
+    # the IMM mechanism with sinkage_model 1's own tuned values (docs/estimation.md, Tuning); the default
+    # sinkage_model 2 waits longer for a step the cushion pressure does not explain (p_stay_quiet 0.9995)
+    imm1 = {"sinkage_model": 1, "q_z_quiet": 3e-6, "p_stay_quiet": 0.998, "p_stay_manoeuvre": 0.95}
+    y = simulate(Estimator(_imm_params(**imm1)), t, ui)
     mu = y[:, _col("mu_manoeuvre")]
     before, step, after = (t >= 5) & (t < 10), (t >= 10) & (t < 10.6), (t >= 13) & (t < 20)
     assert mu[before].mean() < 0.1, f"quiet before the step: mean P(manoeuvre) {mu[before].mean():.3f}"
@@ -212,9 +241,9 @@ def test_mode_probability_rises_at_a_step_in_z():
     assert mu[after].mean() < 0.1, f"quiet again: mean P(manoeuvre) {mu[after].mean():.3f}"
     # the IMM follows the step better than the quiet model alone and is quieter at rest than the
     # manoeuvre model alone (each as a single model with the same intensity)
-    p = _imm_params()
-    quiet = simulate(Estimator(_imm_params(p_stay_quiet=1 - 1e-12, p_stay_manoeuvre=1e-12,
-                                           mu_manoeuvre0=1e-12)), t, ui)
+    p = _imm_params(**imm1)
+    quiet = simulate(Estimator(_imm_params(**{**imm1, "p_stay_quiet": 1 - 1e-12, "p_stay_manoeuvre": 1e-12,
+                                              "mu_manoeuvre0": 1e-12})), t, ui)
     e_imm = y[:, _col("z_hat")] - z
     e_quiet = quiet[:, _col("z_hat")] - z
     win = (t >= 10) & (t < 12)
@@ -229,9 +258,72 @@ def test_mode_probability_rises_at_a_step_in_z():
 
 def test_imm_parameters_validated():
     for bad in ({"p_stay_quiet": 1.0}, {"p_stay_manoeuvre": 0.0}, {"mu_manoeuvre0": 0.0},
-                {"q_z_quiet": 0.0}, {"q_z_manoeuvre": -1.0}, {"sinkage_model": 2}, {"z_init": 3}):
+                {"q_z_quiet": 0.0}, {"q_z_manoeuvre": -1.0}, {"sinkage_model": 3}, {"z_init": 3},
+                {"W": 0.0}, {"A_C": -1.0}, {"track_B": 0.0}, {"track_theta": 90.0}, {"soil_k_p": 0.0},
+                {"soil_m_m": -1.0}):
         with pytest.raises(ParameterError):
             EstimatorParams(**bad)
+
+
+# -- the cushion-pressure input (sinkage_model 2) ---------------------------------------------------
+def test_track_load_shape_against_the_terrain():
+    from heactv.components.estimator import track_load_shape
+    from heactv.components.terrain import TerrainParams, hydraulic_diameter, pressure, track_area
+    p, tp = EstimatorParams(), TerrainParams()
+    D_h = hydraulic_diameter(tp.B, tp.L_YZ)
+    for z in (0.0, 0.03, 0.0633, 0.088, 0.12):
+        G, dG = track_load_shape(z, p)
+        # G = A_t(z) p(z): the terrain's own functions (its F_support at rest)
+        G_ref = float(track_area(z, tp.B, tp.L_YZ, tp.theta, tp.R_rs) * pressure(z, tp.soil.k_p, tp.soil.m_m, D_h))
+        np.testing.assert_allclose(G, G_ref, rtol=1e-13, atol=1e-12, err_msg=f"G at z={z}")
+        # G' by central differences of the terrain's functions (one-sided at 0)
+        h = 1e-6
+        zz = max(z, h)
+        num = (track_area(zz + h, tp.B, tp.L_YZ, tp.theta, tp.R_rs) * pressure(zz + h, tp.soil.k_p, tp.soil.m_m, D_h)
+               - track_area(zz - h, tp.B, tp.L_YZ, tp.theta, tp.R_rs)
+               * pressure(zz - h, tp.soil.k_p, tp.soil.m_m, D_h)) / (2 * h)
+        if z > 0:
+            np.testing.assert_allclose(dG, num, rtol=1e-7, err_msg=f"G' vs finite differences at z={z}")
+        else:
+            A0 = float(track_area(0.0, tp.B, tp.L_YZ, tp.theta, tp.R_rs))
+            np.testing.assert_allclose(dG, A0 * tp.soil.k_p, rtol=1e-13, err_msg="G'(0) = A_t(0) k_p")
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.5])
+def test_pressure_increment_is_the_static_sinkage_change(scale):
+    # the increment against the exact static sinkage under W - A_C p (terrain.static_track_sinkage, brentq)
+    # on the base soil and on the soft patch (k_p, m_m halved): the unknown stiffness scale cancels
+    from heactv.components.estimator import pressure_sinkage_increment
+    from heactv.components.terrain import static_track_sinkage
+    p = EstimatorParams()
+    for p1 in (1000.0, 1900.0, 3000.0):
+        dp = 2.0
+        z_of = [static_track_sinkage(p.W - p.A_C * pc, k_p=scale * p.soil_k_p, m_m=scale * p.soil_m_m)
+                for pc in (p1 - dp / 2, p1, p1 + dp / 2)]
+        got = pressure_sinkage_increment(z_of[1], p1, dp, p)
+        np.testing.assert_allclose(got, z_of[2] - z_of[0], rtol=1e-6,
+                                   err_msg=f"dz for dp={dp} Pa at p={p1} Pa, soil scale {scale}")
+        assert got < 0.0  # more lift, less sinkage
+
+
+def test_pressure_input_follows_a_load_change():
+    # sinkage at rest that follows the cushion pressure quasi-statically (the soft soil, scale 0.5, which the
+    # filter does not know): the pressure input tracks it better than the IMM without it
+    from heactv.components.terrain import static_track_sinkage
+    p = EstimatorParams()
+    t = np.arange(0.0, 20.0, 0.01)
+    pc = 1500.0 + 800.0 * np.clip((t - 8.0) / 4.0, 0.0, 1.0)
+    z_table = {v: static_track_sinkage(p.W - p.A_C * v, k_p=0.5 * p.soil_k_p, m_m=0.5 * p.soil_m_m)
+               for v in np.unique(pc)}
+    z = np.array([z_table[v] for v in pc])
+    ui, _, _ = _scenario(t, seed=21, z=z, p_cushion=pc)
+    late = t >= 5.0
+    rms = {}
+    for sm in (1, 2):
+        y = simulate(Estimator(_imm_params(sinkage_model=sm)), t, ui)
+        rms[sm] = float(np.sqrt(np.mean((y[late, _col("z_hat")] - z[late]) ** 2)))
+    assert np.ptp(z[late]) > 0.015, np.ptp(z[late])  # a 15+ mm change caused by the cushion
+    assert rms[2] < 0.7 * rms[1], rms  # measured 1.07 mm against 1.91 mm (ratio 0.56)
 
 
 @pytest.mark.parametrize("filter_type", [0, 1])
@@ -292,7 +384,7 @@ def _same_arrays(a, b, path=""):
         assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), path
 
 
-@pytest.mark.parametrize("sinkage_model", [0, 1])
+@pytest.mark.parametrize("sinkage_model", [0, 1, 2])
 @pytest.mark.parametrize("filter_type", [0, 1])
 def test_extra_state_round_trip_is_exact(filter_type, sinkage_model):
     t = np.arange(0.0, 4.01, 0.01)
@@ -303,7 +395,7 @@ def test_extra_state_round_trip_is_exact(filter_type, sinkage_model):
     for k in range(200):
         x = m.advance(t[k], 0.01, x, ui[k])
     saved = (x.copy(), m.get_extra_state())
-    if sinkage_model == 1:
+    if sinkage_model >= 1:
         imm = saved[1]["imm"]
         # every array of the IMM and of both sub-filters is in the state, as a copy
         for key in ("mu", "M", "cbar", "omega", "likelihood", "x", "P", "x_prior", "P_prior", "x_post", "P_post"):
@@ -332,7 +424,7 @@ def test_extra_state_round_trip_is_exact(filter_type, sinkage_model):
         if k >= 200:
             out.append(ref.outputs_of(t[k + 1], xr, ui[k]))
     assert np.array_equal(np.array(out), runs[0])
-    if sinkage_model == 1:
+    if sinkage_model >= 1:
         assert np.ptp(runs[0][:, _col("mu_manoeuvre")]) > 0.3  # the modes did switch after the save
 
 
