@@ -371,6 +371,12 @@ Q_Z_QUIET_GRID = (1e-6, 3e-6, 1e-5)
 Q_Z_MANOEUVRE_GRID = (0.1, 0.3, 1.0)
 P_STAY_QUIET_GRID = (0.995, 0.998, 0.999)
 P_STAY_MANOEUVRE_GRID = (0.9, 0.95, 0.97)
+#: the same IMM with the cushion-pressure input (sinkage_model 2, the default): its quiet model
+#: needs far less random walk, and it stays in it longer
+Q_Z_QUIET_GRID_P = (1e-7, 3e-7, 1e-6)
+Q_Z_MANOEUVRE_GRID_P = (0.1, 0.3, 1.0)
+P_STAY_QUIET_GRID_P = (0.999, 0.9995, 0.9998)
+P_STAY_MANOEUVRE_GRID_P = (0.8, 0.9, 0.95)
 MA_GRID_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 IMM_KEYS = ("q_z_quiet", "q_z_manoeuvre", "p_stay_quiet", "p_stay_manoeuvre")
 
@@ -381,8 +387,10 @@ def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
     The slip and the sinkage blocks are decoupled (no cross terms in F, Q or H), so each
     grid varies its own block with the other at ``base``: ``q_slip`` over Q_SLIP_GRID; the
     single sinkage model's ``q_z`` over Q_Z_GRID (``sinkage_model = 0``); the IMM over the
-    product Q_Z_QUIET_GRID x Q_Z_MANOEUVRE_GRID x P_STAY_QUIET_GRID x P_STAY_MANOEUVRE_GRID.
-    Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"`` or ``"imm"``) and ``"_key"``.
+    product Q_Z_QUIET_GRID x Q_Z_MANOEUVRE_GRID x P_STAY_QUIET_GRID x P_STAY_MANOEUVRE_GRID
+    (``sinkage_model = 1``); the IMM with the cushion-pressure input over the ``*_GRID_P``
+    product (``sinkage_model = 2``).  Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"``,
+    ``"imm"`` or ``"imm_p"``) and ``"_key"``.
     """
     import itertools
     out = []
@@ -392,6 +400,10 @@ def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
         out.append({**base, "sinkage_model": 0, "q_z": qz, "_grid": "kf", "_key": f"{qz:g}"})
     for vals in itertools.product(Q_Z_QUIET_GRID, Q_Z_MANOEUVRE_GRID, P_STAY_QUIET_GRID, P_STAY_MANOEUVRE_GRID):
         out.append({**base, "sinkage_model": 1, **dict(zip(IMM_KEYS, vals)), "_grid": "imm",
+                    "_key": ",".join(f"{v:g}" for v in vals)})
+    for vals in itertools.product(Q_Z_QUIET_GRID_P, Q_Z_MANOEUVRE_GRID_P, P_STAY_QUIET_GRID_P,
+                                  P_STAY_MANOEUVRE_GRID_P):
+        out.append({**base, "sinkage_model": 2, **dict(zip(IMM_KEYS, vals)), "_grid": "imm_p",
                     "_key": ",".join(f"{v:g}" for v in vals)})
     return out
 
@@ -439,8 +451,8 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     outputs with the runs' own input timing (the closed-loop effect of a different estimate
     on the plant is neglected while tuning).  Criterion: the RMSE pooled over the seeds, of
     the slip for ``q_slip`` and of the sinkage for the single model's ``q_z`` and for the
-    IMM's ``(q_z_quiet, q_z_manoeuvre, p_stay_quiet, p_stay_manoeuvre)`` (the minimum over the
-    grid product).  With ``workers > 1`` the replays run one task per seed through
+    IMM's ``(q_z_quiet, q_z_manoeuvre, p_stay_quiet, p_stay_manoeuvre)``, without and with the
+    cushion-pressure input (the minimum over each grid product).  With ``workers > 1`` the replays run one task per seed through
     :func:`heactv.system.sweep.run_tasks`.
     """
     from heactv.components.vehicle import VehicleParams
@@ -464,7 +476,7 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
         failed = [r for r in scores if isinstance(r, TaskFailure)]
         if failed:
             raise UsageError(f"{len(failed)} of {len(scores)} replays failed; first: {failed[0].error}")
-    table: dict[str, dict[str, dict[str, float]]] = {"slip": {}, "kf": {}, "imm": {}}
+    table: dict[str, dict[str, dict[str, float]]] = {"slip": {}, "kf": {}, "imm": {}, "imm_p": {}}
     for i, c in enumerate(cands):
         tot = {k: sum(sc[i][k] for sc in scores) for k in ("sse_slip", "n_slip", "sse_z", "n_z", "nees_z")}
         table[c["_grid"]][c["_key"]] = {
@@ -474,6 +486,7 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     best_slip = min(table["slip"], key=lambda k: table["slip"][k]["slip_rmse_pp"])
     best_kf = min(table["kf"], key=lambda k: table["kf"][k]["sinkage_rmse_mm"])
     best_imm = min(table["imm"], key=lambda k: table["imm"][k]["sinkage_rmse_mm"])
+    best_imm_p = min(table["imm_p"], key=lambda k: table["imm_p"][k]["sinkage_rmse_mm"])
     ma = {}
     for key, rawi, truth in (("slip", 0, "vehicle.slip"), ("z", 1, "vehicle.z")):
         msq = {}
@@ -496,10 +509,13 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
             "closed_loop_estimator": {k: getattr(ep, k) for k in ("q_slip", "q_z", "sinkage_model") + IMM_KEYS},
             "q_slip": float(best_slip), "q_z": float(best_kf),
             "imm": dict(zip(IMM_KEYS, (float(v) for v in best_imm.split(",")))),
+            "imm_pressure": dict(zip(IMM_KEYS, (float(v) for v in best_imm_p.split(",")))),
             "sinkage_rmse_mm": {"kf": table["kf"][best_kf]["sinkage_rmse_mm"],
-                                "imm": table["imm"][best_imm]["sinkage_rmse_mm"]},
+                                "imm": table["imm"][best_imm]["sinkage_rmse_mm"],
+                                "imm_pressure": table["imm_p"][best_imm_p]["sinkage_rmse_mm"]},
             "grid_slip": table["slip"], "grid_kf_q_z": table["kf"],
             "grid_imm": {"keys": list(IMM_KEYS), "scores": table["imm"]},
+            "grid_imm_pressure": {"keys": list(IMM_KEYS), "scores": table["imm_p"]},
             "ma_window_slip_s": ma["slip"]["best_s"], "ma_window_z_s": ma["z"]["best_s"],
             "ma_scores": {k: {f"{w:g}": s for w, s in v["rmse"].items()} for k, v in ma.items()}}
 
