@@ -86,6 +86,14 @@ def _unpack(path: Path) -> Path:
         with zipfile.ZipFile(path) as z:
             names = z.namelist()
             if SSD_NAME not in names:
+                first = min((i.header_offset for i in z.infolist()), default=0)
+                if first > 0:
+                    # the zip directory found at the end starts `first` bytes in: the file ends
+                    # with a zip of its own (a stored FMU), i.e. the SSP was cut off after it
+                    raise SystemDescriptionError(
+                        f"{path}: not an SSP archive: the file is truncated or corrupt (its last zip "
+                        f"directory belongs to an archive starting at byte {first}, e.g. a member FMU, "
+                        f"and lists no {SSD_NAME})")
                 raise SystemDescriptionError(f"{path}: the archive has no {SSD_NAME}")
             root = tmp.resolve()
             for n in names:

@@ -73,6 +73,27 @@ def test_not_a_zip(tmp_path):
         read_ssp(p)
 
 
+def test_truncated_after_a_stored_fmu(tmp_path):
+    """An SSP cut off right after a member FMU stored uncompressed: the last zip directory in the
+    file is the FMU's own, which lists no SystemStructure.ssd; the message says truncated."""
+    import io
+    inner = io.BytesIO()
+    with zipfile.ZipFile(inner, "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+    inner = inner.getvalue()
+    p = tmp_path / "cut.ssp"
+    with zipfile.ZipFile(p, "w") as z:
+        z.writestr("resources/a.fmu", inner, compress_type=zipfile.ZIP_STORED)
+        z.writestr(SSD_NAME, "<ssd:SystemStructureDescription/>")
+    data = p.read_bytes()
+    end = data.index(inner) + len(inner)
+    p.write_bytes(data[:end])
+    with pytest.raises(SystemDescriptionError, match=r"cut.ssp: not an SSP archive: the file is truncated "
+                                                     r"or corrupt \(its last zip directory belongs to an "
+                                                     r"archive starting at byte \d+"):
+        read_ssp(p)
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(SystemDescriptionError, match="no such file"):
         read_ssp(tmp_path / "nope.ssp")

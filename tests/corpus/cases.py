@@ -105,7 +105,7 @@ CASES: list[Case] = [
     # --- system files: archive ------------------------------------------------------
     raw_ssp("ssp_not_zip", b"this is not a zip\n", ["not a zip"]),
     raw_ssp("ssp_empty", b"", ["not a zip"]),
-    raw_ssp("ssp_truncated", b"HALF", ["not"]),
+    raw_ssp("ssp_truncated", b"HALF", ["not an SSP archive"]),
     ssp_edit("ssp_no_ssd", lambda n, d: None if n == SSD else d, ["has no SystemStructure.ssd"]),
     ssp_edit("ssp_member_slip", None, ["'../evil.txt'", "points outside the archive"],
              add={"../evil.txt": b"x"}),
