@@ -139,10 +139,17 @@ class SubsystemSlave(Fmi2Slave):
         self._u[i] = value
         self._y_dirty = True
 
+    def _outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The model's outputs; a ``scalar_state`` model gets x and u as Python floats (the same
+        values; its element-wise arithmetic on floats is 2x faster than on numpy scalars)."""
+        if self.model_class.scalar_state:
+            return self._model.outputs_of(t, x.tolist(), u.tolist())
+        return self._model.outputs_of(t, x, u)
+
     def _refresh_outputs(self) -> bool:
         """Re-evaluate the outputs after an input changed; False (logged) if they cannot be."""
         try:
-            self._y = self._model.outputs_of(self._t, self._x, self._u)
+            self._y = self._outputs_of(self._t, self._x, self._u)
         except Exception as exc:  # never escape (see exit_initialization_mode): NaN + log
             self.log(f"{self.instance_name}: outputs cannot be evaluated at t={self._t!r} s: "
                      f"{type(exc).__name__}: {exc}", Fmi2Status.error)
@@ -241,7 +248,7 @@ class SubsystemSlave(Fmi2Slave):
         try:
             x = self._model.advance(current_time, step_size, self._x, self._u)
             t = current_time + step_size
-            y = self._model.outputs_of(t, x, self._u)
+            y = self._outputs_of(t, x, self._u)
             if not all_finite(y.tolist()):
                 bad = [s.name for s, v in zip(self.model_class.outputs, y) if not math.isfinite(v)]
                 raise HeactvError(f"output {', '.join(bad)} is non-finite at t={t!r} s")
