@@ -874,6 +874,11 @@ class Master:
         ports = self._component_ports() if self.algorithm != "jacobi" else None
         names = self.names
         uniform = not self.loop_components and all(self.rates[n] == 1 for n in names)
+        if self.algorithm == "jacobi" and self._plain and uniform and not self.loops:
+            lean = self._after_step_plan()
+            if lean is not None:
+                self._run_after_step(lean, observers, rec_keys)
+                return
         res.status = "running"
         k = 0
         while True:
@@ -935,6 +940,138 @@ class Master:
                     self._read_outputs([n], t1)
                 self._exchange(self.names, t1)
             k += 1
+
+    def _after_step_plan(self) -> list | None:
+        """The plain Jacobi step (outputs sampled after doStep) as flat ops for
+        :meth:`_run_after_step`, one per component: ``(name, instance, its fmi2DoStep,
+        fmi2GetReal, fmi2SetReal, output RealPort, input RealPort or None, gather of the
+        input values from the step's flat output list or None)``.  None when a port is not
+        Real (then the batched path of :meth:`_exchange` is used)."""
+        ports = self._component_ports()
+        if ports is None:
+            return None
+        slot: dict[tuple[str, str], int] = {}
+        for c in self.names:
+            for key in ports[c][1][0][4]:
+                slot[key] = len(slot)
+        self._after_step_out_keys = list(slot)
+        self._after_step_in_keys = []
+        plan = []
+        for c in self.names:
+            inst = self.instances[c]
+            op_in, op_out = ports[c]
+            pin = gather = None
+            if op_in is not None:
+                _, _, pin, _, in_keys = op_in[0]
+                gather = operator.itemgetter(*[slot[self.src_of[k]] for k in in_keys])
+                self._after_step_in_keys.extend(in_keys)
+            plan.append((c, inst, inst._doStep, inst._getReal, inst._setReal, op_out[0][2], pin, gather))
+        self._after_step_plan_cache = plan
+        self._flat = None
+        return plan
+
+    def _run_after_step(self, plan: list, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
+        """:meth:`_run_loop` for plain Jacobi with outputs sampled after doStep and every
+        component at the macro step (libcosim's semantics, the bench's figure of record):
+        per step and component one fmi2DoStep, then one fmi2GetReal of all outputs each,
+        then one fmi2SetReal of the connected inputs each, gathered from the step's flat
+        list of outputs.  The same calls and values as the batched :meth:`_exchange`
+        (tests/test_exchange.py); ``published``/``inputs_now`` are brought up to date
+        whenever something reads them (recording, a stop condition, the end of the run)."""
+        res = self.result
+        h, start = self.h, self.start
+        cond = self.stop_condition
+        if isinstance(cond, StopCondition):
+            ckey = tuple(split_name(cond.variable))
+        check = self.check_finite
+        sync = bool(observers) or cond is not None
+        perf = _time.perf_counter
+        spent = [0.0] * len(plan)
+        count = [0] * len(plan)
+        res.status = "running"
+        k = 0
+        try:
+            while True:
+                t = start + k * h
+                self._record(observers, t, rec_keys)
+                res.steps = k
+                res.end_time = t
+                if self.progress is not None:
+                    self.progress(t, start, self.stop)
+                if k >= self.n_steps:
+                    res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
+                    break
+                if cond is not None:
+                    hit = cond(self._value(ckey)) if isinstance(cond, StopCondition) else \
+                        cond(t, self._values_dict(rec_keys))
+                    if hit:
+                        res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
+                        break
+                if self._interrupt:
+                    res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+                    break
+                for i, (c, inst, dostep, _, _, _, _, _) in enumerate(plan):
+                    inst.worst_logged = 0
+                    t0 = perf()
+                    st = dostep(inst.component, t, h, 1)
+                    spent[i] += perf() - t0
+                    count[i] += 1
+                    if st:
+                        self._step_status(c, inst, st, t, h)
+                t1 = start + (k + 1) * h
+                flat: list[float] = []
+                for c, inst, _, getr, _, pout, _, _ in plan:
+                    st = getr(inst.component, pout.vrs, pout.n, pout.values)
+                    if st > 1:
+                        inst._check(f"fmi2GetReal({', '.join(pout.names)})", st, t1)
+                    got = pout.values[:pout.n]
+                    if check and not math.isfinite(sum(got)):
+                        for name, v in zip(pout.names, got):
+                            if not math.isfinite(v):
+                                raise SimulationError(f"FMU {c!r}: output {name} = {v!r} is not finite at "
+                                                      f"t={t1!r} s", component=c, time=t1, detail=name,
+                                                      log=list(inst.log))
+                    flat += got
+                for c, inst, _, _, setr, _, pin, gather in plan:
+                    if pin is None:
+                        continue
+                    if pin.n == 1:
+                        pin.values[0] = gather(flat)
+                    else:
+                        pin.values[:pin.n] = gather(flat)
+                    st = setr(inst.component, pin.vrs, pin.n, pin.values)
+                    if st > 1:
+                        inst._check(f"fmi2SetReal({', '.join(pin.names)})", st, t1)
+                self._flat = flat
+                if sync:
+                    self._sync_after_step()
+                k += 1
+        finally:
+            for i, op in enumerate(plan):
+                res.dostep_time_s[op[0]] += spent[i]
+                res.dosteps[op[0]] += count[i]
+            self._sync_after_step()
+
+    def _sync_after_step(self) -> None:
+        """``published`` and ``inputs_now`` from the last step of :meth:`_run_after_step`."""
+        flat = getattr(self, "_flat", None)
+        if flat is None:
+            return
+        self.published.update(zip(self._after_step_out_keys, flat))
+        vals: list[float] = []
+        for _, _, _, _, _, _, pin, _ in self._after_step_plan_cache:
+            if pin is not None:
+                vals += pin.values[:pin.n]
+        self.inputs_now.update(zip(self._after_step_in_keys, vals))
+
+    def _step_status(self, c: str, inst: Instance, st: int, t: float, h: float) -> None:
+        """A non-OK fmi2DoStep status of the lean loop, as :meth:`_do_step` handles it."""
+        if st == 2 and inst.worst_logged > 2:
+            st = inst.worst_logged
+        if st > 1:
+            label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
+            raise SimulationError(f"FMU {c!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
+                                  component=c, time=t, detail=label, log=list(inst.log))
 
     def _exchange_all(self, t: float) -> None:
         if self.loops:

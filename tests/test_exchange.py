@@ -55,3 +55,27 @@ def test_batched_ports_are_used(system):
     assert ports is not None and set(ports) == set(system.components)
     n_in = sum(len(op_in[0][4]) for op_in, _ in ports.values() if op_in is not None)
     assert n_in == len(system.connections), f"{n_in} batched inputs for {len(system.connections)} connections"
+
+
+def test_lean_after_step_loop_keeps_the_master_state(system):
+    """The lean after-step loop (Master._run_after_step) is the one used for plain Jacobi; run
+    without observers it still leaves the published outputs, the inputs and the doStep counts
+    exactly as the per-variable path does, also when stopped by a stop condition."""
+    used = []
+
+    class _Spy(Master):
+        def _run_after_step(self, *a):
+            used.append(True)
+            return super()._run_after_step(*a)
+
+    for cond in (None, "vehicle.x >= 0.5"):
+        kw = dict(step=0.01, stop_time=2.0, keep_in_memory=False, output_sampling="after-step",
+                  stop_condition=cond)
+        fast, slow = _Spy(system, **kw), _PerVariableMaster(system, **kw)
+        rf, rs = fast.run(), slow.run()
+        assert used, "the lean loop was not used"
+        assert (rf.status, rf.steps, rf.end_time) == (rs.status, rs.steps, rs.end_time), (rf.reason, rs.reason)
+        assert rf.dosteps == rs.dosteps
+        assert fast.published == slow.published, cond
+        assert fast.inputs_now == slow.inputs_now, cond
+        used.clear()
