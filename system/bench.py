@@ -12,14 +12,14 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   change; ``master_logic_ratio*``: a loop divided by the *same-calls floor*, the FMI call
   sequence it makes in one step recorded and replayed raw: the cost of the master's own logic.
 * ``libcosim_speed_ratio``: libcosim's stepping time on the same .ssp and step divided by
-  ours.  libcosim runs in a child process (it unloads FMUs); both are timed around the
+  ours (best of 3 alternated runs each).  libcosim runs in a child process (it unloads FMUs); both are timed around the
   stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master._run_loop`).
   Target >= 1.5.
-* ``realtime_factor``: simulated time / wall time of the default scenario (plain system)
-  at the default step (whole run: instantiate, initialize, step).  Target >= 50.  Also
-  ``realtime_factor_default_scenario`` (the run of ``heactv run``: sensors, estimator,
-  Gauss-Seidel) and with the quasi-static plenum FMU (``plenum_qs``) in place of the
-  dynamic one.
+* ``realtime_factor``: simulated time / wall time of the default scenario (the run of
+  ``heactv run``: 8 FMUs with sensors and estimator, Gauss-Seidel) at the default step (whole
+  run: instantiate, initialize, step).  Target >= 50.  Also ``realtime_factor_plain_system``
+  (6 FMUs, truth-fed controller, Jacobi) and with the quasi-static plenum FMU (``plenum_qs``)
+  in place of the dynamic one.
 * ``cosim_vs_monolithic_ratio``: our co-simulation wall time / the monolithic reference's
   (:class:`heactv.system.monolithic.MonolithicSystem`), same horizon and output step.
 * ``estimator_step_us``: one sample of the estimator filter (predict + the updates).
@@ -126,6 +126,11 @@ class _SameCallsFloorMaster(Master):
     outputs after their inputs change, which the minimal floor of :class:`_BareMaster`
     skips), same ports, no master logic.  Our loop / this = the master's own logic."""
     loop_time = 0.0
+
+    def _after_step_plan(self):
+        # record through the Instance methods: the batched after-step exchange makes the same
+        # calls in the same order as the lean loop, which calls the C functions directly
+        return None
 
     def _run_loop(self, observers, rec_keys):
         calls: list[Any] = []
@@ -255,50 +260,56 @@ print(json.dumps({"loop_s": dt, "steps": n}))
 """
 
 
-def bench_libcosim(system, step: float, n: int) -> dict[str, Any]:
+def bench_libcosim(system, step: float, n: int, repeats: int = 3) -> dict[str, Any]:
+    """libcosim per step / ours on the same .ssp and step, ``n`` steps, best of ``repeats``
+    alternated runs of each (both sides the least disturbed run)."""
     from .ssp import export_ssp
     try:
         import libcosimpy  # noqa: F401
     except ImportError:
         return {"libcosim_speed_ratio": None, "libcosim_note": "libcosimpy not installed"}
+    theirs, ours = [], []
     with tempfile.TemporaryDirectory(prefix="heactv_bench_") as tmp:
         ssp = export_ssp(system, Path(tmp) / "bench.ssp")
-        proc = subprocess.run([sys.executable, "-c", _CHILD, str(ssp), str(round(step * 1e9)), str(n)],
-                              capture_output=True, text=True, timeout=1800)
-    if proc.returncode != 0:
-        return {"libcosim_speed_ratio": None, "libcosim_note": proc.stderr.strip()[-500:]}
-    lc = json.loads(proc.stdout.strip().splitlines()[-1])
-    m = _TimedMaster(system, step=step, stop_time=(n + 1) * step, keep_in_memory=False,
-                     output_sampling="after-step")   # libcosim's semantics
-    m.run()
-    ours = m.loop_time / (n + 1)
-    theirs = lc["loop_s"] / n
-    return {"libcosim_speed_ratio": theirs / ours, "libcosim_step_ms": theirs * 1e3, "ours_after_step_ms": ours * 1e3}
+        for _ in range(repeats):
+            proc = subprocess.run([sys.executable, "-c", _CHILD, str(ssp), str(round(step * 1e9)), str(n)],
+                                  capture_output=True, text=True, timeout=1800)
+            if proc.returncode != 0:
+                return {"libcosim_speed_ratio": None, "libcosim_note": proc.stderr.strip()[-500:]}
+            lc = json.loads(proc.stdout.strip().splitlines()[-1])
+            theirs.append(lc["loop_s"] / n)
+            m = _TimedMaster(system, step=step, stop_time=(n + 1) * step, keep_in_memory=False,
+                             output_sampling="after-step")   # libcosim's semantics
+            m.run()
+            ours.append(m.loop_time / (n + 1))
+    return {"libcosim_speed_ratio": min(theirs) / min(ours), "libcosim_step_ms": min(theirs) * 1e3,
+            "ours_after_step_ms": min(ours) * 1e3, "libcosim_repeats": repeats,
+            "libcosim_step_ms_all": [round(v * 1e3, 4) for v in theirs],
+            "ours_after_step_ms_all": [round(v * 1e3, 4) for v in ours]}
 
 
 def bench_realtime(system, horizon: float) -> dict[str, Any]:
+    """``realtime_factor``: the default scenario as ``heactv run`` runs it (sensors, estimator,
+    its algorithm, Gauss-Seidel), at the default step, whole run (instantiate, initialize,
+    step) after a short warm-up run; ``realtime_factor_plain_system``: the same for the 6-FMU
+    plain system (truth-fed controller, Jacobi)."""
+    from .default_system import default_system, ensure_fmus
     step = system.step or 0.01
+    out: dict[str, Any] = {"realtime_horizon_s": horizon}
     m = Master(system, step=step, stop_time=horizon, keep_in_memory=False)
     r = m.run()
-    out = {"realtime_factor": horizon / r.wall_time_s, "realtime_horizon_s": horizon,
-           "realtime_wall_s": r.wall_time_s,
-           "dostep_share": sum(r.dostep_time_s.values()) / r.wall_time_s,
-           "dostep_s_per_fmu": {k: round(v, 4) for k, v in r.dostep_time_s.items()}}
+    out.update({"realtime_factor_plain_system": horizon / r.wall_time_s, "realtime_wall_plain_system_s": r.wall_time_s,
+                "dostep_share_plain_system": sum(r.dostep_time_s.values()) / r.wall_time_s,
+                "dostep_s_per_fmu_plain_system": {k: round(v, 4) for k, v in r.dostep_time_s.items()}})
+    full = default_system(estimation=True)
+    # warm-up like the plain system's (the FMUs' first import of filterpy is not a step cost)
+    Master(full, step=step, stop_time=10 * step, keep_in_memory=False).run()
+    r3 = Master(full, step=step, stop_time=horizon, keep_in_memory=False,
+                algorithm=full.metadata["algorithm"]).run()
+    out.update({"realtime_factor": horizon / r3.wall_time_s, "realtime_wall_s": r3.wall_time_s,
+                "dostep_share": sum(r3.dostep_time_s.values()) / r3.wall_time_s,
+                "dostep_s_per_fmu": {k: round(v, 4) for k, v in r3.dostep_time_s.items()}})
     try:
-        # the default scenario as `heactv run` runs it: sensors, estimator, Gauss-Seidel
-        from .default_system import default_system
-        full = default_system(estimation=True)
-        # warm-up like the plain system's (the FMUs' first import of filterpy is not a step cost)
-        Master(full, step=step, stop_time=10 * step, keep_in_memory=False).run()
-        r3 = Master(full, step=step, stop_time=horizon, keep_in_memory=False,
-                    algorithm=full.metadata["algorithm"]).run()
-        out["realtime_factor_default_scenario"] = horizon / r3.wall_time_s
-        out["dostep_s_per_fmu_default_scenario"] = {k: round(v, 4) for k, v in r3.dostep_time_s.items()}
-    except Exception as exc:  # noqa: BLE001 - optional figure
-        out["realtime_factor_default_scenario"] = None
-        out["default_scenario_note"] = " ".join(str(exc).split())[:300]
-    try:
-        from .default_system import ensure_fmus
         qs = system.copy()
         qs.components["plenum"].fmu = ensure_fmus(["plenum_qs"])["plenum_qs"]
         # its F_lift depends directly on plate_gap_rate: an algebraic loop with the vehicle
@@ -390,7 +401,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     log("master overhead ...")
     out.update(bench_overhead(system, system.step, n, 1 if quick else 3))
     log("libcosim ...")
-    out.update(bench_libcosim(system, system.step, n))
+    out.update(bench_libcosim(system, system.step, n, 1 if quick else 3))
     log("real-time factor ...")
     out.update(bench_realtime(system, 0.5 if quick else 5.0))
     log("monolithic ...")
