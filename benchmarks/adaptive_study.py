@@ -1,6 +1,6 @@
 """Adaptive vs fixed communication step on the default scenario (plain system).
 
-    /work/venv/bin/python -m benchmarks.adaptive_study [--out docs] [--tolerances 1e-3,3e-4]
+    python -m benchmarks.adaptive_study [--out docs] [--tolerances 1e-3,3e-4]
 
 Runs (in parallel, one dask worker process each, via heactv.system.sweep.run_tasks):
 the reference (fixed 1 ms), the fixed step of the validation study (10 ms), and the
