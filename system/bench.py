@@ -22,6 +22,10 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   in place of the dynamic one.
 * ``cosim_vs_monolithic_ratio``: our co-simulation wall time / the monolithic reference's
   (:class:`heactv.system.monolithic.MonolithicSystem`), same horizon and output step.
+* ``pythonfmu_floor_us``: one fmi2SetReal/fmi2DoStep/fmi2GetReal per step of a heactv FMU
+  with no state and no physics (built in a temporary folder), raw calls; with it
+  ``realtime_bound_zero_physics``, the real-time factor 8 such FMUs (the default scenario's
+  count) would allow at the default step with a master that cost nothing.
 * ``estimator_step_us``: one sample of the estimator filter (predict + the updates).
 * ``sweep_speedup_2_workers``: a 16-run sweep (10 s runs) with 1 worker process vs 2 (wall time of
   :func:`heactv.system.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
@@ -30,6 +34,7 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import subprocess
@@ -321,6 +326,85 @@ def bench_realtime(system, horizon: float) -> dict[str, Any]:
     return out
 
 
+#: a heactv FMU with no state and no physics (y = k u): what pythonfmu and our shim cost per step
+_TRIVIAL_MODEL = """\"\"\"bench: the pythonfmu floor (no state, no physics).\"\"\"
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._params import Parameters, param
+from ._subsystem import Signal, Subsystem
+
+
+@dataclass(frozen=True)
+class PassParams(Parameters):
+    k: float = param(1.0, "1", "bench", doc="gain")
+
+
+class Pass(Subsystem):
+    params_class = PassParams
+    inputs = (Signal("u", "1", "input"),)
+    outputs = (Signal("y", "1", "output"),)
+    feedthrough = {"y": ("u",)}
+    continuous = False
+    max_step = float("inf")
+
+    def outputs_of(self, t, x, u):
+        return np.array([self.params.k * u[0]])
+"""
+_TRIVIAL_SHIM = """from heactv.fmus._slave import SubsystemSlave
+from heactv.components.bench_pass import Pass
+
+
+class HeactvBenchPass(SubsystemSlave):
+    model_class = Pass
+    description = "bench: y = k u, no state"
+"""
+_BUILD_CHILD = """import sys
+from heactv.fmus.build import build_fmu
+print(build_fmu(sys.argv[1], sys.argv[2], components_dir=sys.argv[3]))
+"""
+
+
+def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dict[str, Any]:
+    """The cost of one set/doStep/get per step of a heactv FMU with no state and no physics
+    (built here, in a child process), raw ctypes calls with preallocated buffers; and the
+    real-time factor that ``n_fmus`` such FMUs would allow with a master costing nothing."""
+    import shutil
+    from ..fmus.build import COMPONENTS
+    from .fmu import Instance, load_fmu
+    with tempfile.TemporaryDirectory(prefix="heactv_bench_floor_") as tmp:
+        comp = Path(tmp, "components")
+        shutil.copytree(COMPONENTS, comp, ignore=shutil.ignore_patterns("__pycache__"))
+        (comp / "bench_pass.py").write_text(_TRIVIAL_MODEL)
+        shim = Path(tmp, "bench_pass_fmu.py")
+        shim.write_text(_TRIVIAL_SHIM)
+        proc = subprocess.run([sys.executable, "-c", _BUILD_CHILD, str(shim), tmp, str(comp)],
+                              capture_output=True, text=True, timeout=600)
+        if proc.returncode != 0:
+            return {"pythonfmu_floor_us": None, "pythonfmu_floor_note": proc.stderr.strip()[-300:]}
+        inst = Instance(load_fmu(proc.stdout.strip().splitlines()[-1]), "floor", debug_logging=False)
+        try:
+            inst.setup_experiment(0.0)
+            inst.enter_initialization_mode()
+            inst.exit_initialization_mode()
+            pin, pout = inst.port(["u"]), inst.port(["y"])
+            setr, dostep, getr, c = inst._setReal, inst._doStep, inst._getReal, inst.component
+            best = math.inf
+            for r in range(repeats):
+                t0 = time.perf_counter()
+                for k in range(n):
+                    pin.values[0] = 0.5
+                    setr(c, pin.vrs, 1, pin.values)
+                    dostep(c, (r * n + k) * step, step, 1)
+                    getr(c, pout.vrs, 1, pout.values)
+                best = min(best, (time.perf_counter() - t0) / n)
+        finally:
+            inst.free()
+    return {"pythonfmu_floor_us": best * 1e6, "pythonfmu_floor_fmus": n_fmus,
+            "realtime_bound_zero_physics": step / (n_fmus * best)}
+
+
 def bench_monolithic(system, horizon: float) -> dict[str, Any]:
     import numpy as np
     from .monolithic import MonolithicSystem
@@ -404,6 +488,12 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     out.update(bench_libcosim(system, system.step, n, 1 if quick else 3))
     log("real-time factor ...")
     out.update(bench_realtime(system, 0.5 if quick else 5.0))
+    log("pythonfmu floor ...")
+    try:
+        out.update(bench_pythonfmu_floor(system.step, 200 if quick else 2000, 1 if quick else 5, 8))
+    except Exception as exc:  # noqa: BLE001 - a supporting figure
+        out["pythonfmu_floor_us"] = None
+        out["pythonfmu_floor_note"] = " ".join(str(exc).split())[:300]
     log("monolithic ...")
     try:
         out.update(bench_monolithic(system, 0.2 if quick else 0.5))
