@@ -138,7 +138,7 @@ class EstimatorParams(Parameters):
     # sinkage: interacting multiple models (docs/estimation.md, "Sinkage: IMM")
     sinkage_model: int = param(2, "1", "docs/estimation.md: the IMM follows the soft-patch steps without "
                                "the single model's noise in between; the cushion-pressure input explains the "
-                               "sinkage changes the cushion causes (tune() on the tuning seeds: 3.95 -> 3.50 mm)",
+                               "sinkage changes the cushion causes (tune() on the tuning seeds: 3.94 -> 3.50 mm)",
                                choices={0: "KF", 1: "IMM", 2: "IMM + cushion pressure"},
                                doc="sinkage block: one white-noise-acceleration model in the EKF/UKF (0), the IMM "
                                    "of a quiet and a manoeuvre model (1), or that IMM whose quiet model is driven "
@@ -558,6 +558,16 @@ class Estimator(Subsystem):
             f.predict(a=a_m)
         # keep P symmetric against round-off
         f.P = 0.5 * (f.P + f.P.T)
+        # the slip is confined to [slip_min, slip_max] (the projection after each update), so its
+        # variance cannot exceed ((slip_max - slip_min) / 2)^2 (Popoviciu's inequality); while the
+        # slip is unobservable (encoder gated, GNSS lost) the random walk would grow it past that.
+        # Cap it by scaling row and column i: P <- D P D, D = diag(1, .., c / sigma_i, .., 1) (PSD kept)
+        cap = 0.5 * (self.params.slip_max - self.params.slip_min)
+        var_i = float(f.P[II, II])
+        if var_i > cap * cap:
+            d = cap / math.sqrt(var_i)
+            f.P[II, :] *= d
+            f.P[:, II] *= d
         if self.imm is not None:
             # mixing: x_0j = sum_i omega_ij x_i,  P_0j = sum_i omega_ij (P_i + (x_i - x_0j)(x_i - x_0j)^T);
             # then each model: x_j^- = F_j x_0j + B_j dz_p,  P_j^- = F_j P_0j F_j^T + Q_j

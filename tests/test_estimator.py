@@ -345,6 +345,33 @@ def test_gnss_outage_slip_std_grows_monotonically(filter_type):
 
 
 @pytest.mark.parametrize("filter_type", [0, 1])
+def test_slip_variance_capped_by_its_range(filter_type):
+    """With the slip unobservable (encoder gated for the whole run) its random walk would grow
+    without bound; the variance stays at or below ((slip_max - slip_min) / 2)^2 (Popoviciu), the
+    correlations with the other states unchanged by the cap (D P D), and P stays PSD."""
+    t = np.arange(0.0, 20.0, 0.01)
+    ui, _, _ = _scenario(t, seed=6)
+    p = EstimatorParams(filter_type=filter_type, q_slip=1.0, v_min_encoder=100.0)
+    m = Estimator(p)
+    x = m.initial_state()
+    cap = 0.5 * (p.slip_max - p.slip_min)
+    std, corr = [], []
+    for k in range(len(t) - 1):
+        x = m.advance(t[k], t[k + 1] - t[k], x, ui[k])
+        P = m.P
+        std.append(np.sqrt(P[1, 1]))
+        corr.append(P[0, 1] / np.sqrt(P[0, 0] * P[1, 1]))
+        assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > -1e-12, f"P not PSD at t={t[k + 1]}"
+    std = np.array(std)
+    # uncapped: Var = std_slip0^2 + q_slip t reaches cap^2 = 0.49 at 0.4875 s
+    np.testing.assert_array_less(std, cap * (1 + 1e-12), err_msg="slip std above the range bound")
+    np.testing.assert_allclose(std[60:], cap, rtol=1e-9, err_msg="slip std held at the bound")
+    early = np.sqrt(p.std_slip0 ** 2 + p.q_slip * t[1:46])
+    np.testing.assert_allclose(std[:45], early, rtol=1e-6, err_msg="random walk below the bound")
+    assert np.all(np.abs(np.array(corr)) <= 1.0 + 1e-12)
+
+
+@pytest.mark.parametrize("filter_type", [0, 1])
 def test_estimates_consistent(filter_type):
     t = np.arange(0.0, 30.0, 0.01)
     ui, bias, v = _scenario(t, seed=2)
