@@ -109,7 +109,7 @@ ESTIMATION: dict[str, Any] = {
     "filter_type": 0,          # 0 EKF, 1 UKF
     "estimator_rate_hz": 100.0,
     "sensors": {},             # {"v": {"sigma": 0.05, "rate": 10.0}, ...}: overrides of the sensor defaults
-    "q_slip": 1.0,             # [1/s]
+    "q_slip": 0.1,             # [1/s] tune()'s optimum (flat for the EKF; the UKF needs it: 2.0 -> 0.7 pp)
     "q_z": 1e-3,               # [m2/s3]
     "v_min_encoder": 1.0,      # [m/s] no encoder update near standstill (start-up slip swings)
 }
