@@ -33,7 +33,7 @@ from typing import Any, Sequence
 
 from .description import System, split_name
 from .errors import SimulationError, SystemDescriptionError, UsageError
-from .master import Master, StopCondition
+from .master import Master
 from .results import RunResult
 
 __all__ = ["AdaptiveMaster", "run_adaptive"]
@@ -185,28 +185,13 @@ class AdaptiveMaster(Master):
     def _run_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
         res = self.result
         start, stop = self.start, self.stop
-        cond = self.stop_condition
-        ckey = tuple(split_name(cond.variable)) if isinstance(cond, StopCondition) else None
         res.status = "running"
         res.adaptive = {"accepted": 0, "rejected": 0, "discards": 0, "forced": 0,
                         "history": self.history, "rejections": self.rejections}
         t, h, k = start, self.h0, 0
         eps = 1e-12 * max(1.0, abs(stop))
         while True:
-            self._record(observers, t, rec_keys)
-            res.steps, res.end_time = k, t
-            if self.progress is not None:
-                self.progress(t, start, stop)
-            if t >= stop - eps:
-                res.status, res.reason = "completed", f"stop time {stop:g} s reached"
-                break
-            if cond is not None:
-                hit = cond(self._value(ckey)) if ckey is not None else cond(t, self._values_dict(rec_keys))
-                if hit:
-                    res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
-                    break
-            if self._interrupt:
-                res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+            if self._communication_point(observers, rec_keys, t, k, t >= stop - eps):
                 break
             states = {n: self.instances[n].get_state() for n in self.names}
             saved = (dict(self.published), dict(self.inputs_now))

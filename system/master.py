@@ -868,9 +868,6 @@ class Master:
         res = self.result
         order = gauss_seidel_order(self.system) if self.algorithm == "gauss-seidel" else self.names
         h, start = self.h, self.start
-        cond = self.stop_condition
-        if isinstance(cond, StopCondition):
-            ckey = tuple(split_name(cond.variable))
         ports = self._component_ports() if self.algorithm != "jacobi" else None
         names = self.names
         uniform = not self.loop_components and all(self.rates[n] == 1 for n in names)
@@ -883,22 +880,7 @@ class Master:
         k = 0
         while True:
             t = start + k * h
-            self._record(observers, t, rec_keys)
-            res.steps = k
-            res.end_time = t
-            if self.progress is not None:
-                self.progress(t, start, self.stop)
-            if k >= self.n_steps:
-                res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
-                break
-            if cond is not None:
-                hit = cond(self._value(ckey)) if isinstance(cond, StopCondition) else \
-                    cond(t, self._values_dict(rec_keys))
-                if hit:
-                    res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
-                    break
-            if self._interrupt:
-                res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+            if self._communication_point(observers, rec_keys, t, k, k >= self.n_steps):
                 break
             if self.algorithm == "jacobi" and uniform:
                 # every component at the macro step, no algebraic loop: the common case
@@ -941,6 +923,31 @@ class Master:
                 self._exchange(self.names, t1)
             k += 1
 
+    def _communication_point(self, observers: list[Any], rec_keys: list[tuple[str, str]], t: float,
+                             k: int, at_stop: bool) -> bool:
+        """At communication point ``t`` (the ``k``-th): record, report progress, then True (with
+        the result's status and reason set) if the run ends here: stop time reached (``at_stop``),
+        stop condition met or interrupted.  Shared by every stepping loop."""
+        res = self.result
+        self._record(observers, t, rec_keys)
+        res.steps, res.end_time = k, t
+        if self.progress is not None:
+            self.progress(t, self.start, self.stop)
+        if at_stop:
+            res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
+            return True
+        cond = self.stop_condition
+        if cond is not None:
+            hit = cond(self._value(tuple(split_name(cond.variable)))) if isinstance(cond, StopCondition) \
+                else cond(t, self._values_dict(rec_keys))
+            if hit:
+                res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
+                return True
+        if self._interrupt:
+            res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+            return True
+        return False
+
     def _after_step_plan(self) -> list | None:
         """The plain Jacobi step (outputs sampled after doStep) as flat ops for
         :meth:`_run_after_step`, one per component: ``(name, instance, its fmi2DoStep,
@@ -980,11 +987,8 @@ class Master:
         whenever something reads them (recording, a stop condition, the end of the run)."""
         res = self.result
         h, start = self.h, self.start
-        cond = self.stop_condition
-        if isinstance(cond, StopCondition):
-            ckey = tuple(split_name(cond.variable))
         check = self.check_finite
-        sync = bool(observers) or cond is not None
+        sync = bool(observers) or self.stop_condition is not None
         perf = _time.perf_counter
         spent = [0.0] * len(plan)
         count = [0] * len(plan)
@@ -993,22 +997,7 @@ class Master:
         try:
             while True:
                 t = start + k * h
-                self._record(observers, t, rec_keys)
-                res.steps = k
-                res.end_time = t
-                if self.progress is not None:
-                    self.progress(t, start, self.stop)
-                if k >= self.n_steps:
-                    res.status, res.reason = "completed", f"stop time {self.stop:g} s reached"
-                    break
-                if cond is not None:
-                    hit = cond(self._value(ckey)) if isinstance(cond, StopCondition) else \
-                        cond(t, self._values_dict(rec_keys))
-                    if hit:
-                        res.status, res.reason = "stopped", f"stop condition {cond} met at t={t:g} s"
-                        break
-                if self._interrupt:
-                    res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+                if self._communication_point(observers, rec_keys, t, k, k >= self.n_steps):
                     break
                 for i, (c, inst, dostep, _, _, _, _, _) in enumerate(plan):
                     inst.worst_logged = 0
