@@ -360,10 +360,6 @@ class HeactvBenchPass(SubsystemSlave):
     model_class = Pass
     description = "bench: y = k u, no state"
 """
-_BUILD_CHILD = """import sys
-from heactv.fmus.build import build_fmu
-print(build_fmu(sys.argv[1], sys.argv[2], components_dir=sys.argv[3]))
-"""
 
 
 def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dict[str, Any]:
@@ -372,6 +368,7 @@ def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dic
     real-time factor that ``n_fmus`` such FMUs would allow with a master costing nothing."""
     import shutil
     from ..fmus.build import COMPONENTS
+    from .default_system import build_in_subprocess
     from .fmu import Instance, load_fmu
     with tempfile.TemporaryDirectory(prefix="heactv_bench_floor_") as tmp:
         comp = Path(tmp, "components")
@@ -379,11 +376,8 @@ def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dic
         (comp / "bench_pass.py").write_text(_TRIVIAL_MODEL)
         shim = Path(tmp, "bench_pass_fmu.py")
         shim.write_text(_TRIVIAL_SHIM)
-        proc = subprocess.run([sys.executable, "-c", _BUILD_CHILD, str(shim), tmp, str(comp)],
-                              capture_output=True, text=True, timeout=600)
-        if proc.returncode != 0:
-            return {"pythonfmu_floor_us": None, "pythonfmu_floor_note": proc.stderr.strip()[-300:]}
-        inst = Instance(load_fmu(proc.stdout.strip().splitlines()[-1]), "floor", debug_logging=False)
+        path, = build_in_subprocess([shim], Path(tmp), components_dir=comp)
+        inst = Instance(load_fmu(path), "floor", debug_logging=False)
         try:
             inst.setup_experiment(0.0)
             inst.enter_initialization_mode()

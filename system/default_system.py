@@ -291,18 +291,30 @@ def ensure_fmus(names=COMPONENTS, build_dir: str | Path | None = None, *, build:
     return paths
 
 
-def build_in_subprocess(names: Sequence[str], out: Path) -> None:
-    """Build the FMUs ``names`` into ``out`` with :func:`heactv.fmus.build.build_fmu`, in a
-    child process of the same interpreter; its error (the last lines) becomes FMUFileError."""
+def build_in_subprocess(names: Sequence[str | Path], out: Path, *, components_dir: str | Path | None = None,
+                        fmu_name: str | None = None) -> list[Path]:
+    """Build the FMUs ``names`` (subsystem names or shim paths) into ``out`` with
+    :func:`heactv.fmus.build.build_fmu` (``components_dir``, ``fmu_name`` passed on; ``fmu_name``
+    only with one name), in a child process of the same interpreter; returns their paths.  The
+    child's error (its last lines) becomes FMUFileError.  A process that builds with pythonfmu's
+    builder and then runs FMUs may abort at exit (docs/reliability.md): build through this."""
+    import json
     import subprocess
     import sys
-    code = ("import sys\nfrom heactv.fmus.build import build_fmu\n"
-            "for n in sys.argv[2:]:\n    build_fmu(n, sys.argv[1])\n")
-    proc = subprocess.run([sys.executable, "-c", code, str(out), *names], capture_output=True, text=True)
+    if fmu_name is not None and len(names) != 1:
+        raise ValueError("fmu_name needs exactly one FMU to build")
+    code = ("import json, sys\nfrom heactv.fmus.build import build_fmu\n"
+            "a = json.loads(sys.argv[1])\n"
+            "print(json.dumps([str(build_fmu(n, a['out'], components_dir=a['comp'], fmu_name=a['name']))"
+            " for n in a['names']]))\n")
+    args = json.dumps({"out": str(out), "names": [str(n) for n in names], "name": fmu_name,
+                       "comp": None if components_dir is None else str(components_dir)})
+    proc = subprocess.run([sys.executable, "-c", code, args], capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         tail = " ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
-        raise FMUFileError(f"building the FMUs {', '.join(names)} into {out} failed "
+        raise FMUFileError(f"building the FMUs {', '.join(map(str, names))} into {out} failed "
                            f"(exit {proc.returncode}): {tail}")
+    return [Path(p) for p in json.loads(proc.stdout.strip().splitlines()[-1])]
 
 
 def default_system(build_dir: str | Path | None = None, *, build: bool = True,

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from heactv.fmus.build import build_fmu, carried_hash
+from heactv.fmus.build import carried_hash
+from heactv.system.default_system import build_in_subprocess
 import heactv.components as components_pkg
 
 from _fmi import free, open_slave
@@ -47,11 +48,10 @@ def fmus(tmp_path_factory):
     shutil.copytree(COMPONENTS, variant_dir, ignore=shutil.ignore_patterns("__pycache__"))
     with open(variant_dir / "terrain.py", "a") as fh:
         fh.write(VARIANT_PATCH)
-    return {
-        "terrain": build_fmu("terrain", out),
-        "variant": build_fmu("terrain", out, components_dir=variant_dir, fmu_name="terrain_variant"),
-        "vehicle": build_fmu("vehicle", out),
-    }
+    # built in a child process, as everywhere (docs/reliability.md: build + run in one process)
+    terrain, vehicle = build_in_subprocess(["terrain", "vehicle"], out)
+    variant, = build_in_subprocess(["terrain"], out, components_dir=variant_dir, fmu_name="terrain_variant")
+    return {"terrain": terrain, "variant": variant, "vehicle": vehicle}
 
 
 def _outputs(slave, vrs, md):
