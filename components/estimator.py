@@ -47,6 +47,19 @@ pressure is invalid).  The cushion controller raises the pressure when the sinka
 the plant's sinkage follows the load within the heave time constant (~0.2 s), so the changes
 the cushion causes are explained instead of being absorbed by the random walk.
 
+``sinkage_model = 3`` (the default system's): model 2 plus the plenum's mass balance as a
+measurement of the sinkage rate every period (:meth:`Estimator._update_flow`)::
+
+    m = (s_1 - s_0)/T - [Q_fan(p_bar, omega) - V/(n T) ln((p_1 + p_atm)/(p_0 + p_atm))] / A_C - b
+      = z_dot - Q_leak(p_bar, h(H0 - z + s)) / A_C + v,   R = sigma_flow^2 + (sigma_flow_gap h'(g))^2
+
+with the fan speed ``omega`` from the controller's ``fan_speed_cmd`` (an input) through the
+plenum's fan lag, the plate compression ``s`` from the measured pressure through the plate
+springs, and a low-pass bias ``b``; the estimator's copies of the plenum and plate parameters
+are ``plenum_*`` and ``vehicle_*``.  Each IMM model is updated with the moments of the leakage
+over its sinkage distribution (Gauss-Hermite, ``flow_update = 1``) or linearised (``0``), and
+the likelihoods re-weight the mode probabilities.
+
 Each estimator instant is one IMM epoch (mixing, prediction of both models, then the update
 with the ultrasonic sample or, without one, the mode probabilities ``mu = cbar``, i.e. every
 model's likelihood 1).  The IMM's combined ``[z, z_dot]`` and its covariance replace that
@@ -81,6 +94,8 @@ from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, M
 
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
+from .plenum import PlenumParams, fan_flow, leak_gap, leakage_flow
+from .vehicle import VehicleParams
 
 __all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB", "QUIET", "MANOEUVRE", "track_load_shape",
            "pressure_sinkage_increment"]
@@ -91,6 +106,17 @@ IV, II, IZ, IZD, IB = 0, 1, 2, 3, 4
 QUIET, MANOEUVRE = 0, 1
 _EPS = 1e-9
 _ONE_MINUS_I_MIN = 0.05  # keeps v/(r(1-i)) finite for any sigma point
+
+
+def _plant_copy(cls: type, name: str, use: str) -> object:
+    """A parameter field that copies ``cls.name`` (default, unit, range, doc) for the estimator's
+    plant model: its source names the original, which the estimator's value must equal."""
+    f = cls.__dataclass_fields__[name]
+    m = f.metadata
+    module = cls.__module__.rsplit(".", 1)[-1]
+    return param(f.default, m["unit"], f"{module}.py {cls.__name__}.{name} ({m['source']}); must equal the plant's",
+                 low=m["low"], high=m["high"], low_open=m["low_open"], high_open=m["high_open"],
+                 doc=f"{m['doc']} (the plant's, {use})")
 
 
 @dataclass(frozen=True)
@@ -139,10 +165,13 @@ class EstimatorParams(Parameters):
     sinkage_model: int = param(2, "1", "docs/estimation.md: the IMM follows the soft-patch steps without "
                                "the single model's noise in between; the cushion-pressure input explains the "
                                "sinkage changes the cushion causes (tune() on the tuning seeds: 3.94 -> 3.50 mm)",
-                               choices={0: "KF", 1: "IMM", 2: "IMM + cushion pressure"},
+                               choices={0: "KF", 1: "IMM", 2: "IMM + cushion pressure",
+                                        3: "IMM + cushion pressure + flow balance"},
                                doc="sinkage block: one white-noise-acceleration model in the EKF/UKF (0), the IMM "
-                                   "of a quiet and a manoeuvre model (1), or that IMM whose quiet model is driven "
-                                   "by the measured cushion pressure through the quasi-static load balance (2)")
+                                   "of a quiet and a manoeuvre model (1), that IMM whose quiet model is driven "
+                                   "by the measured cushion pressure through the quasi-static load balance (2), "
+                                   "or model 2 plus the plenum's flow balance as a sinkage-rate measurement, "
+                                   "which needs the fan_speed_cmd input (3)")
     q_z_quiet: float = param(1e-7, "m2/s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
                              "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                              low=0.0, low_open=True,
@@ -186,6 +215,53 @@ class EstimatorParams(Parameters):
                             doc="underlying peat stiffness of the pressure-sinkage shape (sinkage_model 2)")
     soil_m_m: float = param(7420.0, "N/m3", "P2 Table 1 (Sarawak), the terrain's base soil", low=0.0,
                             doc="surface mat stiffness of the pressure-sinkage shape (sinkage_model 2)")
+    # the plenum's flow balance as a sinkage-rate measurement (sinkage_model 3, docs/estimation.md)
+    sigma_flow: float = param(0.04, "m/s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+                              "(sinkage_model 3 grid; mean flow NIS 0.11: the error is correlated model error)",
+                              low=0.0, low_open=True,
+                              doc="noise of the flow-balance sinkage-rate measurement (sinkage_model 3)")
+    sigma_flow_gap: float = param(0.03, "m/s", "assumption: the skirt-leakage model (P1 Eq. 11, D_c) is the "
+                                  "least certain term once the plate rides high", low=0.0,
+                                  doc="extra flow-measurement noise per unit slope h'(g) of the leak gap "
+                                      "(sinkage_model 3)")
+    tau_flow_bias: float = param(0.3, "s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+                                 "(sinkage_model 3 grid)", low=0.0,
+                                 doc="time constant of the flow-balance bias estimate, a low-pass of the quiet "
+                                     "model's flow innovation; 0: no bias estimate (sinkage_model 3)")
+    fan_cmd_lag: int = param(1, "1", "docs/estimation.md, Timing: 1 under Gauss-Seidel with the controller and "
+                             "the sensors before the estimator (the default system), 2 under Jacobi; "
+                             "heactv.system.default_system.estimator_fan_cmd_lag", choices={1: "1 instant",
+                                                                                            2: "2 instants"},
+                             doc="the pressure change between the samples arriving at instants k-1 and k was "
+                                 "driven by the fan_speed_cmd received at instant k - fan_cmd_lag (sinkage_model 3)")
+    flow_update: int = param(1, "1", "docs/estimation.md, Sinkage model 3: the leak gap's kink where the plate "
+                             "meets the ground makes the linearisation overconfident", choices={0: "EKF", 1: "Gauss-Hermite"},
+                             doc="flow-balance update of each IMM model: linearised at its mean (0) or with the "
+                                 "moments of the leakage over its sinkage distribution, 9-node Gauss-Hermite (1) "
+                                 "(sinkage_model 3)")
+    flow_bias_mu_min: float = param(0.9, "1", "assumption: learn the bias only while the sinkage is at rest "
+                                    "(a moving sinkage would be absorbed as bias)", low=0.0, high=1.0,
+                                    doc="the bias is updated only while the quiet model's probability exceeds "
+                                        "this (sinkage_model 3)")
+    plenum_L_c: float = _plant_copy(PlenumParams, "L_c", "sinkage_model 3")
+    plenum_h_i: float = _plant_copy(PlenumParams, "h_i", "sinkage_model 3")
+    plenum_h_c: float = _plant_copy(PlenumParams, "h_c", "sinkage_model 3")
+    plenum_gap_smooth: float = _plant_copy(PlenumParams, "gap_smooth", "sinkage_model 3")
+    plenum_D_c: float = _plant_copy(PlenumParams, "D_c", "sinkage_model 3")
+    plenum_rho: float = _plant_copy(PlenumParams, "rho", "sinkage_model 3")
+    plenum_p_atm: float = _plant_copy(PlenumParams, "p_atm", "sinkage_model 3")
+    plenum_n_poly: float = _plant_copy(PlenumParams, "n_poly", "sinkage_model 3")
+    plenum_dp_max: float = _plant_copy(PlenumParams, "dp_max", "sinkage_model 3")
+    plenum_Q_max: float = _plant_copy(PlenumParams, "Q_max", "sinkage_model 3")
+    plenum_omega_ref: float = _plant_copy(PlenumParams, "omega_ref", "sinkage_model 3")
+    plenum_omega_max: float = _plant_copy(PlenumParams, "omega_max", "sinkage_model 3")
+    plenum_tau_fan: float = _plant_copy(PlenumParams, "tau_fan", "sinkage_model 3")
+    plenum_p_reg: float = _plant_copy(PlenumParams, "p_reg", "sinkage_model 3")
+    plenum_omega_fan0: float = _plant_copy(PlenumParams, "omega_fan0", "sinkage_model 3")
+    vehicle_H0: float = _plant_copy(VehicleParams, "H0", "sinkage_model 3; the default system's is 0.05 m")
+    vehicle_k_s: float = _plant_copy(VehicleParams, "k_s", "sinkage_model 3")
+    vehicle_c_s: float = _plant_copy(VehicleParams, "c_s", "sinkage_model 3")
+    vehicle_s0: float = _plant_copy(VehicleParams, "s0", "sinkage_model 3")
     # initial estimate and its uncertainty
     v0: float = param(0.0, "m/s", "assumption: start at rest", doc="initial speed estimate")
     slip0: float = param(0.0, "1", "assumption", low=-0.5, high=0.9, doc="initial slip estimate")
@@ -380,13 +456,33 @@ class _SinkageIMM(IMMEstimator):
         self.x_post = self.x.copy()
         self.P_post = self.P.copy()
 
+    def reweight(self, likelihood: np.ndarray) -> None:
+        """A further measurement of the closed epoch (its models already updated by the caller)."""
+        # mu_j = mu_j Lambda_j / sum_i mu_i Lambda_i  (sequential measurements multiply the likelihoods)
+        mu = self.mu * np.maximum(likelihood, 1e-300)
+        self.mu = mu / np.sum(mu)
+        # cbar_j = sum_i M_ij mu_i;  omega_ij = M_ij mu_i / cbar_j
+        self._compute_mixing_probabilities()
+        # x = sum_j mu_j x_j;  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
+        self._compute_state_estimate()
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+
+
+#: Gauss-Hermite nodes and weights (probabilists', normalised to sum 1) of the flow update
+_GH_X, _GH_W = np.polynomial.hermite_e.hermegauss(9)
+_GH_W = _GH_W / np.sum(_GH_W)
 
 _MEAS = ("v", "omega", "z")
 #: positions in the state vector: the outputs, then the sample indices
-_N_OUT = 14
-_K_EST = 14
+_MU, _NIS_FLOW, _BIAS, _FAN, _PLATE, _CMD_1 = 13, 14, 15, 16, 17, 18
+_N_OUT = 19
+_K_EST = 19
 #: positions of the last cushion-pressure sample and its flag in the state vector
-_P_PREV, _P_OK = 18, 19
+_P_PREV, _P_OK = 23, 24
+#: the flow balance's bookkeeping (sinkage_model 3): instant of p_prev, the command of two instants
+#: ago (the last one is _CMD_1) and how many have been received (at most 2)
+_K_P, _CMD_2, _CMD_N = 25, 26, 27
 
 
 class Estimator(Subsystem):
@@ -409,12 +505,23 @@ class Estimator(Subsystem):
         Signal("nis_omega", "1", "NIS of the last encoder update"),
         Signal("nis_z", "1", "NIS of the last ultrasonic update"),
         Signal("mu_manoeuvre", "1", "probability of the IMM's sinkage manoeuvre model (0 without the IMM)"),
+        Signal("nis_flow", "1", "NIS of the last flow-balance update (sinkage_model 3)"),
+        Signal("flow_bias_hat", "m/s", "estimated bias of the flow-balance sinkage rate (sinkage_model 3)"),
+        Signal("fan_speed_model", "rad/s", "fan speed of the flow balance: the previous fan_speed_cmd through the "
+               "plenum's fan lag (sinkage_model 3)"),
+        Signal("plate_s_model", "m", "plate-spring compression of the flow balance, from the measured pressure "
+               "(sinkage_model 3)"),
+        Signal("fan_speed_cmd_in", "rad/s", "fan_speed_cmd as received at the last instant (its record makes "
+               "an off-line replay exact)"),
         Signal("k_est", "1", "index of the last estimator instant", -1.0),
         Signal("k_v", "1", "index of the last GNSS sample used", -1.0),
         Signal("k_omega", "1", "index of the last encoder sample used", -1.0),
         Signal("k_z", "1", "index of the last ultrasonic sample used", -1.0),
         Signal("p_prev", "Pa", "last valid cushion-pressure sample (sinkage_model 2)"),
         Signal("p_prev_ok", "1", "1 once a valid cushion-pressure sample has been seen (sinkage_model 2)"),
+        Signal("k_p", "1", "estimator instant of p_prev (sinkage_model 3)", -1.0),
+        Signal("fan_cmd_prev2", "rad/s", "fan_speed_cmd received two instants ago (sinkage_model 3)"),
+        Signal("fan_cmd_count", "1", "fan commands received, at most 2 (sinkage_model 3)"),
     )
     inputs = (
         Signal("omega_sprocket_meas", "rad/s", "measured sprocket speed"),
@@ -427,6 +534,8 @@ class Estimator(Subsystem):
         Signal("z_valid", "1", "ultrasonic valid (0/1)"),
         Signal("p_cushion_meas", "Pa", "measured cushion gauge pressure (sinkage_model 2)"),
         Signal("p_cushion_valid", "1", "cushion pressure valid (0/1)"),
+        Signal("fan_speed_cmd", "rad/s", "the controller's fan speed command, received with the pressure sample "
+               "after which it acts (sinkage_model 3)"),
     )
     outputs = states[:_N_OUT]
     feedthrough = {}
@@ -434,6 +543,14 @@ class Estimator(Subsystem):
 
     def __init__(self, params: EstimatorParams | None = None):
         super().__init__(params)
+        p = self.params
+        #: the plant's plenum as the flow balance sees it (sinkage_model 3): the estimator's copies.  The
+        #: plate's length and width enter none of the flow functions; the length is set so that they
+        #: agree with the estimator's A_C (PlenumParams checks A_C against L_C_len * B_C)
+        width = PlenumParams.__dataclass_fields__["B_C"].default
+        self.plenum = PlenumParams(A_C=p.A_C, L_C_len=p.A_C / width, B_C=width,
+                                   **{n[len("plenum_"):]: getattr(p, n) for n in p.__dataclass_fields__
+                                      if n.startswith("plenum_")})
         self._reset_filter()
 
     # -- filter construction -----------------------------------------------------------------
@@ -487,7 +604,7 @@ class Estimator(Subsystem):
             kf.R = np.array([[p.sigma_z ** 2]])
             kf.x = x0[[IZ, IZD]].reshape(2, 1).copy()
             kf.P = P0[np.ix_([IZ, IZD], [IZ, IZD])].copy()
-            if p.sinkage_model == 2:
+            if p.sinkage_model in (2, 3):
                 # input u = the quasi-static sinkage increment of the cushion pressure: x^- = F x + B u,
                 # B = [1, 0]^T in the quiet model (sinkage at rest follows the load), 0 in the manoeuvre model
                 kf.B = np.array([[1.0], [0.0]]) if len(filters) == QUIET else np.zeros((2, 1))
@@ -521,7 +638,7 @@ class Estimator(Subsystem):
             f.Q = Q
             f.R = self._R["v"].copy()
         self.filter = f
-        self.imm = self._make_imm(x0, P0) if p.sinkage_model in (1, 2) else None
+        self.imm = self._make_imm(x0, P0) if p.sinkage_model in (1, 2, 3) else None
         self.z_initialised = p.z_init == 0
         self.last_K = {m: np.zeros(5) for m in _MEAS}
 
@@ -529,6 +646,9 @@ class Estimator(Subsystem):
         self._reset_filter()
         x = np.zeros(len(self.states))
         x[_K_EST:_P_PREV] = -1.0
+        x[_K_P] = -1.0
+        x[_FAN] = self.params.plenum_omega_fan0
+        x[_PLATE] = self.params.vehicle_s0
         self._publish(x)
         return x
 
@@ -572,7 +692,7 @@ class Estimator(Subsystem):
             # mixing: x_0j = sum_i omega_ij x_i,  P_0j = sum_i omega_ij (P_i + (x_i - x_0j)(x_i - x_0j)^T);
             # then each model: x_j^- = F_j x_0j + B_j dz_p,  P_j^- = F_j P_0j F_j^T + Q_j
             # (B_j = 0 without the pressure input, sinkage_model 1)
-            self.imm.predict(u=np.array([[dz_p]]) if self.params.sinkage_model == 2 else None)
+            self.imm.predict(u=np.array([[dz_p]]) if self.params.sinkage_model in (2, 3) else None)
 
     def _update(self, m: str, z_m: float) -> float:
         if m == "z" and self.imm is not None:
@@ -627,6 +747,137 @@ class Estimator(Subsystem):
         # NIS = y^2 / S
         return y * y / S
 
+    def _flow_balance(self, k: int, k_last: int, x: np.ndarray, u: np.ndarray) -> None:
+        """Instant ``k`` of the flow balance (sinkage_model 3), in place on ``x``.
+
+        The pressure change between the samples that arrived at instants ``k-1`` and ``k`` was
+        driven by the command received at instant ``k - fan_cmd_lag`` (1 under Gauss-Seidel with
+        the controller and the sensors before the estimator, 2 under Jacobi, where the pressure
+        sample is a step older).  Update with the pair when both samples are valid and
+        consecutive, then advance the fan and plate models over the period and keep this
+        instant's command.
+        """
+        p = self.params
+        pp = self.plenum
+        T = 1.0 / p.rate
+        p_now = float(u[8]) if u[9] > 0.5 and math.isfinite(u[8]) else None
+        if k_last >= 0:
+            dt = (k - k_last) * T
+            pair = (p_now is not None and k - k_last == 1 and int(x[_K_P]) == k - 1 and x[_P_OK] > 0.5)
+            s0 = float(x[_PLATE])
+            s1 = s0
+            if x[_P_OK] > 0.5:
+                # plate springs, s' = a (q - s) with q = A_C p / (4 k_s), a = k_s / c_s, over the period,
+                # exact for p linear between the two samples (held at the last one without a new sample):
+                # s(t + dt) = q1 + (s - q0) e^{-a dt} - (q1 - q0) (1 - e^{-a dt}) / (a dt)
+                a = p.vehicle_k_s / p.vehicle_c_s
+                e = math.exp(-a * dt)
+                q0 = p.A_C * float(x[_P_PREV]) / (4.0 * p.vehicle_k_s)
+                q1 = p.A_C * p_now / (4.0 * p.vehicle_k_s) if pair else q0
+                s1 = q1 + (s0 - q0) * e - (q1 - q0) * (1.0 - e) / (a * dt)
+            lag = p.fan_cmd_lag
+            if x[_CMD_N] >= lag:
+                c = min(max(float(x[_CMD_1] if lag == 1 else x[_CMD_2]), 0.0), pp.omega_max)
+                if pair and self.z_initialised:
+                    x[_NIS_FLOW] = self._update_flow(x, c, float(x[_P_PREV]), p_now, s1, T)
+                # fan lag, exact for the held command: omega(t + dt) = c + (omega - c) exp(-dt / tau_fan)
+                x[_FAN] = c + (float(x[_FAN]) - c) * math.exp(-dt / pp.tau_fan)
+            x[_PLATE] = s1
+        if math.isfinite(u[10]):
+            x[_CMD_2], x[_CMD_1] = x[_CMD_1], float(u[10])
+            x[_CMD_N] = min(float(x[_CMD_N]) + 1.0, 2.0)
+
+    def _update_flow(self, x: np.ndarray, c: float, p0: float, p1: float, s1: float, T: float) -> float:
+        r"""The flow balance over one period as a sinkage-rate measurement of every IMM model.
+
+        With the plate gap ``g = H0 - z + s`` the plenum's mass balance (plenum.py) is
+        ``A_C (s' - z') = Q_fan(p, omega) - Q_leak(p, h(g)) - (V / n) d ln(p + p_atm)/dt``, so
+
+        .. math::
+
+            m = \frac{s_1 - s_0}{T} - \frac{Q_{fan}(\bar p, \omega_{1/2}) - \frac{V}{n T}
+                \ln\frac{p_1 + p_{atm}}{p_0 + p_{atm}}}{A_C} - b
+              = \dot z - \frac{Q_{leak}(\bar p, h(H_0 - z + s))}{A_C} + v,
+            \qquad R = \sigma_{flow}^2 + (\sigma_{flow,gap}\, h'(g))^2
+
+        (``p_bar`` the mean of the two samples, ``omega_1/2`` the fan model at mid-period, ``s_0``,
+        ``s_1`` the plate model at the period's ends, ``b`` the bias estimate).  Each model gets an EKF update
+        with ``H = [Q_leak h'(g) / (h A_C), 1]`` on ``[z, z_dot]``; the likelihoods re-weight the
+        mode probabilities.  Returns the NIS of the moment-matched mixture.
+        """
+        p = self.params
+        pp = self.plenum
+        imm = self.imm
+        s = float(x[_PLATE])
+        # fan speed at mid-period (exact lag, command held)
+        w_mid = c + (float(x[_FAN]) - c) * math.exp(-0.5 * T / pp.tau_fan)
+        g_hat = p.vehicle_H0 - float(imm.x[0, 0]) + s
+        # the plate's mean rate over the period
+        s_dot = (s1 - s) / T
+        pb = 0.5 * (p0 + p1)
+        vol = p.A_C * (pp.h_i + max(g_hat, 0.0))
+        # m = (s1 - s0)/T - [Q_fan - (V/n) d ln(p + p_atm)/dt] / A_C - b
+        q_in = fan_flow(pb, w_mid, pp) - vol / pp.n_poly * math.log((p1 + pp.p_atm) / (p0 + pp.p_atm)) / T
+        m = s_dot - q_in / p.A_C - float(x[_BIAS])
+        n_models = len(imm.filters)
+        lik, m_hat, S_all = np.ones(n_models), np.zeros(n_models), np.zeros(n_models)
+        mu = imm.mu.copy()
+        y_quiet = None
+        for j, kf in enumerate(imm.filters):
+            xj, Pj = kf.x, kf.P
+            g = p.vehicle_H0 - float(xj[0, 0]) + s
+            # h'(g) = (1 + g / sqrt(g^2 + eps^2)) / 2
+            dh = 0.5 * (1.0 + g / math.hypot(g, pp.gap_smooth))
+            R = p.sigma_flow ** 2 + (p.sigma_flow_gap * dh) ** 2
+            if p.flow_update == 0:
+                # EKF: h(x) = z_dot - f(z), f(z) = Q_leak(p, h(H0 - z + s)) / A_C, linearised at x_j:
+                # H = [f'(z), 1] with f'(z) = Q_leak h'(g) / (h A_C)  (Q_leak ~ h)
+                hg = leak_gap(g, pp)
+                f_mean = leakage_flow(pb, hg, pp) / p.A_C
+                H = np.array([[f_mean / hg * dh, 1.0]])
+                # S = H P H' + R;  P_xy = P H'
+                S = float((H @ Pj @ H.T)[0, 0]) + R
+                Pxy = (Pj @ H.T)[:, 0]
+            else:
+                # Gauss-Hermite: the moments of f(z) over z ~ N(z_j, P_zz) by quadrature, the rate linear
+                # (Ito & Xiong 2000).  The leak gap has a kink where the plate meets the ground, so the
+                # linearisation at the mean is overconfident while the sinkage is uncertain:
+                # E f = sum w_i f(z_i);  C_zf = sum w_i (z_i - z)(f_i - E f);  V_f = sum w_i (f_i - E f)^2;
+                # C_{z_dot f} = (P_{z z_dot} / P_zz) C_zf  (z_dot regressed on z, exact for a Gaussian)
+                Pzz, Pzd, Pdd = float(Pj[0, 0]), float(Pj[0, 1]), float(Pj[1, 1])
+                sd = math.sqrt(max(Pzz, 0.0))
+                zi = float(xj[0, 0]) + sd * _GH_X
+                fi = np.array([leakage_flow(pb, leak_gap(p.vehicle_H0 - zk + s, pp), pp) for zk in zi]) / p.A_C
+                f_mean = float(np.dot(_GH_W, fi))
+                df = fi - f_mean
+                C_zf = float(np.dot(_GH_W, (zi - float(xj[0, 0])) * df))
+                V_f = float(np.dot(_GH_W, df * df))
+                C_df = Pzd / Pzz * C_zf if Pzz > 0.0 else 0.0
+                # S = Var(z_dot - f) + R;  P_xy = [Cov(z, z_dot - f), Cov(z_dot, z_dot - f)]
+                S = Pdd + V_f - 2.0 * C_df + R
+                Pxy = np.array([Pzd - C_zf, Pdd - C_df])
+            m_hat[j] = float(xj[1, 0]) - f_mean
+            y = m - m_hat[j]
+            if j == QUIET:
+                y_quiet = y
+            # K = P_xy / S;  x = x + K y;  P = P - K S K'
+            K = (Pxy / S).reshape(2, 1)
+            kf.x = xj + K * y
+            Pn = Pj - (K @ K.T) * S
+            kf.P = 0.5 * (Pn + Pn.T)
+            S_all[j] = S
+            # Lambda_j = N(y; 0, S)
+            lik[j] = math.exp(-0.5 * y * y / S) / math.sqrt(2.0 * math.pi * S)
+        if p.tau_flow_bias > 0.0 and mu[QUIET] > p.flow_bias_mu_min and y_quiet is not None:
+            # b <- b + (T / tau_b) y_quiet: a low-pass of the flow innovation while the sinkage is at rest
+            x[_BIAS] = float(x[_BIAS]) + T / p.tau_flow_bias * y_quiet
+        imm.reweight(lik)
+        # moment-matched predicted measurement: m^ = sum mu_j m^_j;  S = sum mu_j (S_j + (m^_j - m^)^2)
+        mix = float(np.dot(mu, m_hat))
+        S_mix = float(np.dot(mu, S_all + (m_hat - mix) ** 2))
+        # NIS = (m - m^)^2 / S
+        return (m - mix) ** 2 / S_mix
+
     def _initialise_z(self, z_m: float) -> None:
         """One-point initialisation from the first valid ultrasonic sample."""
         p = self.params
@@ -663,7 +914,7 @@ class Estimator(Subsystem):
         xf = np.ravel(f.x)
         x[0:5] = xf
         x[5:10] = np.sqrt(np.maximum(np.diag(f.P), 0.0))
-        x[13] = float(self.imm.mu[MANOEUVRE]) if self.imm is not None else 0.0
+        x[_MU] = float(self.imm.mu[MANOEUVRE]) if self.imm is not None else 0.0
 
     @property
     def P(self) -> np.ndarray:
@@ -681,14 +932,16 @@ class Estimator(Subsystem):
         x = x.copy()
         n_pred = k - k_last if k_last >= 0 else k
         a_m = float(u[4]) if u[5] > 0.5 else float(np.ravel(self.filter.x)[IB])  # no IMU: a = b (v held)
+        if p.sinkage_model == 3:
+            self._flow_balance(k, k_last, x, u)
         dz_p = 0.0
-        if p.sinkage_model == 2 and u[9] > 0.5 and math.isfinite(u[8]):
+        if p.sinkage_model in (2, 3) and u[9] > 0.5 and math.isfinite(u[8]):
             p_m = float(u[8])
             if x[_P_OK] > 0.5 and self.z_initialised:
                 # quasi-static sinkage increment of the pressure change since the last valid sample:
                 # dz = -A_C dp G(z) / ((W - A_C p) G'(z)), at the last combined sinkage estimate
                 dz_p = pressure_sinkage_increment(float(self.imm.x[0, 0]), p_m, p_m - float(x[_P_PREV]), p)
-            x[_P_PREV], x[_P_OK] = p_m, 1.0
+            x[_P_PREV], x[_P_OK], x[_K_P] = p_m, 1.0, float(k)
         for j in range(n_pred):
             if j > 0 and self.imm is not None:
                 self.imm.no_measurement()  # an instant passed without a sample: close its epoch

@@ -82,10 +82,12 @@ SENSOR_CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("electrical.i_batt", "sensors.i_batt"),
 )
 
-#: the measurements (and their validity flags) into the estimator
+#: the measurements (and their validity flags) into the estimator, and the controller's fan
+#: command, which the flow balance of sinkage_model 3 puts through the plenum's fan lag
 ESTIMATOR_CONNECTIONS: tuple[tuple[str, str], ...] = tuple(
     (f"sensors.{n}_{kind}", f"estimator.{n}_{kind}")
-    for n in ("omega_sprocket", "v", "a_x", "z", "p_cushion") for kind in ("meas", "valid"))
+    for n in ("omega_sprocket", "v", "a_x", "z", "p_cushion") for kind in ("meas", "valid")) + (
+    ("controller.fan_speed_cmd", "estimator.fan_speed_cmd"),)
 
 #: the controller's inputs with sensors and estimator (replace CONTROLLER_CONNECTIONS)
 ESTIMATED_CONTROLLER_CONNECTIONS: tuple[tuple[str, str], ...] = (
@@ -112,6 +114,9 @@ ESTIMATION: dict[str, Any] = {
     "q_slip": 0.1,             # [1/s] tune()'s optimum (flat for the EKF; the UKF needs it: 2.0 -> 0.7 pp)
     "q_z": 1e-3,               # [m2/s3]
     "v_min_encoder": 1.0,      # [m/s] no encoder update near standstill (start-up slip swings)
+    # the sinkage IMM with the cushion-pressure input and the plenum's flow balance, which reads
+    # the controller's fan command (ESTIMATOR_CONNECTIONS); docs/estimation.md, "Sinkage model 3"
+    "sinkage_model": 3,
 }
 
 SOIL_SARAWAK: dict[str, float] = {  # P2 Table 1 (Sarawak), the terrain FMU's defaults
@@ -168,21 +173,39 @@ def estimator_input_delay(algorithm: str, step: float) -> float:
     return 0.0 if algorithm == "gauss-seidel" else float(step)
 
 
-def align_estimator_timing(system: System, algorithm: str, step: float | None = None) -> None:
-    """Give the default system's estimator the ``input_delay`` of ``algorithm`` and ``step``.
+def estimator_fan_cmd_lag(algorithm: str) -> int:
+    """The estimator's ``fan_cmd_lag`` for ``algorithm`` (sinkage_model 3).
 
-    Only when the estimator still has the value :func:`default_system` gave it (a value
-    set by the user, e.g. ``--set estimator.input_delay=...``, is kept), and only for a
-    system built by :func:`default_system` with estimation (``metadata["estimator_input_delay"]``).
-    Called where a run picks its algorithm: ``heactv run``, :func:`run_default`, sweeps.
+    Under Gauss-Seidel (controller, sensors, estimator in this order) the command the
+    estimator receives at instant ``k-1`` drove the plenum over ``[t_k-1, t_k]``, the period
+    of the pressure samples arriving at ``k-1`` and ``k``; under Jacobi the pressure sample
+    is a step older, so it is the command of instant ``k-2``: ``1`` and ``2``.
+    docs/estimation.md, "Timing".
     """
-    auto = system.metadata.get("estimator_input_delay")
+    return 1 if algorithm == "gauss-seidel" else 2
+
+
+def align_estimator_timing(system: System, algorithm: str, step: float | None = None) -> None:
+    """Give the default system's estimator the ``input_delay`` and ``fan_cmd_lag`` of
+    ``algorithm`` and ``step``.
+
+    Each only when the estimator still has the value :func:`default_system` gave it (a value
+    set by the user, e.g. ``--set estimator.input_delay=...``, is kept), and only for a
+    system built by :func:`default_system` with estimation (``metadata["estimator_input_delay"]``,
+    ``metadata["estimator_fan_cmd_lag"]``).  Called where a run picks its algorithm: ``heactv
+    run``, :func:`run_default`, sweeps.
+    """
     comp = system.components.get("estimator")
-    if auto is None or comp is None or float(comp.parameters.get("input_delay", auto)) != float(auto):
+    if comp is None:
         return
-    new = estimator_input_delay(algorithm, step if step is not None else system.step)
-    comp.parameters["input_delay"] = new
-    system.metadata["estimator_input_delay"] = new
+    for key, par, new in (("estimator_input_delay", "input_delay",
+                           estimator_input_delay(algorithm, step if step is not None else system.step)),
+                          ("estimator_fan_cmd_lag", "fan_cmd_lag", estimator_fan_cmd_lag(algorithm))):
+        auto = system.metadata.get(key)
+        if auto is None or float(comp.parameters.get(par, auto)) != float(auto):
+            continue
+        comp.parameters[par] = new
+        system.metadata[key] = new
 
 
 def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
@@ -225,26 +248,43 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
         "q_slip": float(est["q_slip"]), "q_z": float(est["q_z"]),
         # when a sensor sample reaches the estimator: same step (Gauss-Seidel) or next (Jacobi)
         "input_delay": estimator_input_delay(algorithm, float(scenario["step_s"])),
+        "fan_cmd_lag": estimator_fan_cmd_lag(algorithm),
         # the quasi-static load balance of the pressure input (sinkage_model 2) with the plant's
         # weight, cushion area, track geometry and base soil (only its m_m/k_p enters)
         **load_balance_parameters(scenario),
     }
-    for k in ("v_min_encoder", "slip_min", "slip_max", "v0", "slip0", "z0", "std_v0", "std_slip0", "std_z0", "std_z_dot0", "std_bias0",
-              "ukf_alpha", "ukf_beta", "ukf_kappa"):
+    if "sinkage_model" in est:
+        estimator["sinkage_model"] = int(est["sinkage_model"])
+    for k in ("sigma_flow", "sigma_flow_gap", "tau_flow_bias", "flow_bias_mu_min", "q_z_quiet", "q_z_manoeuvre",
+              "p_stay_quiet", "p_stay_manoeuvre", "v_min_encoder", "slip_min", "slip_max", "v0", "slip0", "z0",
+              "std_v0", "std_slip0", "std_z0", "std_z_dot0", "std_bias0", "ukf_alpha", "ukf_beta", "ukf_kappa"):
         if k in est:
             estimator[k] = float(est[k])
     return {"sensors": sensors, "estimator": estimator}
 
 
 def load_balance_parameters(scenario: Mapping[str, Any] = SCENARIO) -> dict[str, float]:
-    """The estimator's copy of the plant data its cushion-pressure input needs (sinkage_model 2):
-    the scenario's weight, the plenum's cushion area, the terrain's track geometry and base soil."""
+    """The estimator's copy of the plant data its sinkage models need: for the cushion-pressure
+    input (sinkage_model 2) the scenario's weight, the plenum's cushion area, the terrain's track
+    geometry and base soil; for the flow balance (sinkage_model 3) the plenum's fan, skirt and
+    volume (``plenum_*``) and the vehicle's plate (``vehicle_H0``, ``vehicle_k_s``, ``vehicle_c_s``,
+    ``vehicle_s0``), as :func:`scenario_parameters` sets the plant."""
+    from heactv.components.estimator import EstimatorParams
     from heactv.components.plenum import PlenumParams
     from heactv.components.terrain import TerrainParams
-    tp, pp = TerrainParams(), PlenumParams()
-    return {"W": float(scenario["payload_weight_N"]), "A_C": float(pp.A_C), "track_B": float(tp.B),
-            "track_L_YZ": float(tp.L_YZ), "track_theta": float(tp.theta), "track_R_rs": float(tp.R_rs),
-            "soil_k_p": float(SOIL_SARAWAK["k_p"]), "soil_m_m": float(SOIL_SARAWAK["m_m"])}
+    from heactv.components.vehicle import VehicleParams
+    tp = TerrainParams()
+    plant = scenario_parameters(scenario)
+    pp = PlenumParams(**plant.get("plenum", {}))
+    vp = VehicleParams(**plant.get("vehicle", {}))
+    out = {"W": float(scenario["payload_weight_N"]), "A_C": float(pp.A_C), "track_B": float(tp.B),
+           "track_L_YZ": float(tp.L_YZ), "track_theta": float(tp.theta), "track_R_rs": float(tp.R_rs),
+           "soil_k_p": float(SOIL_SARAWAK["k_p"]), "soil_m_m": float(SOIL_SARAWAK["m_m"])}
+    for name in EstimatorParams.__dataclass_fields__:
+        for prefix, plant_params in (("plenum_", pp), ("vehicle_", vp)):
+            if name.startswith(prefix):
+                out[name] = float(getattr(plant_params, name[len(prefix):]))
+    return out
 
 
 def _rate_multiple(rate_hz: float, step: float) -> int:
@@ -366,6 +406,7 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     s.metadata["algorithm"] = DEFAULT_ALGORITHM
     if estimation:
         s.metadata["estimator_input_delay"] = params["estimator"]["input_delay"]
+        s.metadata["estimator_fan_cmd_lag"] = params["estimator"]["fan_cmd_lag"]
     s.metadata["stop_condition"] = f"vehicle.x >= {float(scenario['distance_m']):g}"
     s.metadata["summary"] = "default"
     s.metadata["estimation"] = bool(estimation)

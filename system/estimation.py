@@ -23,7 +23,7 @@ Consistency: the estimator is replayed off-line (the same :class:`Estimator` cod
 recorded sensor outputs step by step exactly as the FMU was; the replay reproduces the FMU's
 outputs, checked per run) to get the full covariance ``P`` and the innovations of every
 update.  NEES ``e^T P^-1 e`` on the states with a truth (v, slip, z: 3 dof); NIS ``y^2/S`` of
-every GNSS, encoder and ultrasonic update (1 dof).  Both are averaged over the N runs at each
+every GNSS, encoder, ultrasonic and flow-balance update (1 dof).  Both are averaged over the N runs at each
 instant and compared with the N-run 95 % band ``chi2.ppf([0.025, 0.975], N dof) / N``.
 
 Seeds: the filter's process noise (``q_slip``, ``q_z`` in
@@ -133,8 +133,38 @@ class _LoggingEstimator:
                 outer.nis.append((m, nis))
                 return nis
 
+            def _update_flow(self, *args):
+                nis = super()._update_flow(*args)
+                outer.nis.append(("flow", nis))
+                return nis
+
         self.model = _E(params)
         self.nis: list[tuple[str, float]] = []
+
+
+def _input_column(cols: Mapping[str, np.ndarray], name: str, n: int, input_lead: int) -> np.ndarray:
+    """The recorded values that fed the estimator's input ``name`` in the default system
+    (``default_system.ESTIMATOR_CONNECTIONS``), indexed like the sensor columns (row ``k +
+    input_lead`` is the input of the step ``[t_k, t_k+1]``).
+
+    ``fan_speed_cmd`` comes from the estimator's own echo ``estimator.fan_speed_cmd_in`` when
+    recorded (row ``k + 1`` is the command received in step ``k``): under Gauss-Seidel the
+    estimator receives the controller's output before the controller's inputs are refreshed
+    with the estimator's new outputs, and the recorded ``controller.fan_speed_cmd`` is the
+    refreshed value (the one the plenum uses), which differs through the controller's
+    feedthrough of ``z``.  Else the controller's column; zeros if neither is recorded (only
+    sinkage_model 3 reads the command).
+    """
+    from .default_system import ESTIMATOR_CONNECTIONS
+    echo = cols.get("estimator.fan_speed_cmd_in")
+    if name == "fan_speed_cmd" and echo is not None:
+        out = np.empty(n)
+        # U[k + lead] = echo[k + 1]
+        idx = np.clip(np.arange(n) - input_lead + 1, 0, n - 1)
+        out[:] = np.asarray(echo, dtype=float)[idx]
+        return out
+    src = {b.split(".", 1)[1]: a for a, b in ESTIMATOR_CONNECTIONS}[name]
+    return np.asarray(cols[src], dtype=float) if src in cols else np.zeros(n)
 
 
 def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, Any],
@@ -150,9 +180,8 @@ def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, An
     columns of ``x`` are ``Estimator.outputs``.
     """
     from heactv.components.estimator import Estimator, EstimatorParams
-    names = [s.name for s in Estimator.inputs]
     t = np.asarray(cols["time"], dtype=float)
-    U = np.column_stack([np.asarray(cols[f"sensors.{n}"], dtype=float) for n in names])
+    U = np.column_stack([_input_column(cols, s.name, len(t), input_lead) for s in Estimator.inputs])
     le = _LoggingEstimator(EstimatorParams(**dict(est_params)))
     m = le.model
     x = m.initial_state()
@@ -171,7 +200,7 @@ def replay_estimator(cols: Mapping[str, np.ndarray], est_params: Mapping[str, An
             x = m.update_discrete(t[k] + (j + 1) * (h / nsub), x, U[k + input_lead])
         X[k + 1] = m.outputs_of(t[k + 1], x, U[k + input_lead])
         P[k + 1] = m.P
-    nis: dict[str, list[float]] = {"v": [], "omega": [], "z": []}
+    nis: dict[str, list[float]] = {"v": [], "omega": [], "z": [], "flow": []}
     for name, val in le.nis:
         nis[name].append(val)
     return {"x": X, "P": P, "nis": {k: np.asarray(v) for k, v in nis.items()}}
@@ -304,8 +333,8 @@ def evaluate(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     late = tt >= 5.0
     out["nees_mean_t_ge_5s"] = float(np.mean(nees_avg[late])) if np.any(late) else None
     nis_all, nis_by = [], {}
-    for m in ("v", "omega", "z"):
-        nm = min(len(r["nis"][m]) for r in results)
+    for m in ("v", "omega", "z", "flow"):
+        nm = min(len(r["nis"].get(m, ())) for r in results)
         avg = np.mean([r["nis"][m][:nm] for r in results], axis=0) if nm else np.array([])
         nis_by[m] = float(np.mean(avg)) if nm else None
         nis_all.append(avg)
@@ -377,6 +406,15 @@ Q_Z_QUIET_GRID_P = (1e-7, 3e-7, 1e-6)
 Q_Z_MANOEUVRE_GRID_P = (0.1, 0.3, 1.0)
 P_STAY_QUIET_GRID_P = (0.999, 0.9995, 0.9998)
 P_STAY_MANOEUVRE_GRID_P = (0.8, 0.9, 0.95)
+#: the flow balance (sinkage_model 3, the default system's): its measurement noise and the time
+#: constant of its bias estimate (0: none), with the IMM at its sinkage_model 2 values
+SIGMA_FLOW_GRID = (0.02, 0.03, 0.04, 0.06)
+TAU_FLOW_BIAS_GRID = (0.0, 0.1, 0.3, 1.0)
+FLOW_KEYS = ("sigma_flow", "tau_flow_bias")
+#: a sinkage candidate counts only if its pooled sinkage NEES (1 dof, consistent: 1) is at most this:
+#: the flow grid's RMSE minimum (sigma_flow 0.02 m/s, tau 0.1 s) is an isolated point with NEES 2.6
+#: (docs/estimation.md, Tuning); the other grids' minima are within it
+SINKAGE_NEES_MAX = 2.0
 MA_GRID_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 IMM_KEYS = ("q_z_quiet", "q_z_manoeuvre", "p_stay_quiet", "p_stay_manoeuvre")
 
@@ -389,8 +427,9 @@ def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
     single sinkage model's ``q_z`` over Q_Z_GRID (``sinkage_model = 0``); the IMM over the
     product Q_Z_QUIET_GRID x Q_Z_MANOEUVRE_GRID x P_STAY_QUIET_GRID x P_STAY_MANOEUVRE_GRID
     (``sinkage_model = 1``); the IMM with the cushion-pressure input over the ``*_GRID_P``
-    product (``sinkage_model = 2``).  Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"``,
-    ``"imm"`` or ``"imm_p"``) and ``"_key"``.
+    product (``sinkage_model = 2``); the flow balance over SIGMA_FLOW_GRID x TAU_FLOW_BIAS_GRID
+    (``sinkage_model = 3``).  Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"``, ``"imm"``,
+    ``"imm_p"`` or ``"flow"``) and ``"_key"``.
     """
     import itertools
     out = []
@@ -404,6 +443,9 @@ def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
     for vals in itertools.product(Q_Z_QUIET_GRID_P, Q_Z_MANOEUVRE_GRID_P, P_STAY_QUIET_GRID_P,
                                   P_STAY_MANOEUVRE_GRID_P):
         out.append({**base, "sinkage_model": 2, **dict(zip(IMM_KEYS, vals)), "_grid": "imm_p",
+                    "_key": ",".join(f"{v:g}" for v in vals)})
+    for vals in itertools.product(SIGMA_FLOW_GRID, TAU_FLOW_BIAS_GRID):
+        out.append({**base, "sinkage_model": 3, **dict(zip(FLOW_KEYS, vals)), "_grid": "flow",
                     "_key": ",".join(f"{v:g}" for v in vals)})
     return out
 
@@ -439,7 +481,13 @@ def _input_lead(algorithm: str) -> int:
     from .default_system import default_system
     from .master import gauss_seidel_order
     order = gauss_seidel_order(default_system(estimation=True))
-    return int(order.index("sensors") < order.index("estimator"))
+    # every component that feeds the estimator must sit on the same side of it (one lead for all)
+    from .default_system import ESTIMATOR_CONNECTIONS
+    leads = {int(order.index(a.split(".", 1)[0]) < order.index("estimator")) for a, _ in ESTIMATOR_CONNECTIONS}
+    if len(leads) != 1:
+        raise UsageError(f"the estimator's sources straddle it in the Gauss-Seidel order {order}: no single "
+                         "input row to replay from")
+    return leads.pop()
 
 
 def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None, workers: int = 1,
@@ -452,7 +500,9 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     on the plant is neglected while tuning).  Criterion: the RMSE pooled over the seeds, of
     the slip for ``q_slip`` and of the sinkage for the single model's ``q_z`` and for the
     IMM's ``(q_z_quiet, q_z_manoeuvre, p_stay_quiet, p_stay_manoeuvre)``, without and with the
-    cushion-pressure input (the minimum over each grid product).  With ``workers > 1`` the replays run one task per seed through
+    cushion-pressure input, and for the flow balance's ``(sigma_flow, tau_flow_bias)`` (the minimum
+    over each grid product among the candidates whose pooled sinkage NEES is at most
+    :data:`SINKAGE_NEES_MAX`).  With ``workers > 1`` the replays run one task per seed through
     :func:`heactv.system.sweep.run_tasks`.
     """
     from heactv.components.vehicle import VehicleParams
@@ -476,7 +526,7 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
         failed = [r for r in scores if isinstance(r, TaskFailure)]
         if failed:
             raise UsageError(f"{len(failed)} of {len(scores)} replays failed; first: {failed[0].error}")
-    table: dict[str, dict[str, dict[str, float]]] = {"slip": {}, "kf": {}, "imm": {}, "imm_p": {}}
+    table: dict[str, dict[str, dict[str, float]]] = {"slip": {}, "kf": {}, "imm": {}, "imm_p": {}, "flow": {}}
     for i, c in enumerate(cands):
         tot = {k: sum(sc[i][k] for sc in scores) for k in ("sse_slip", "n_slip", "sse_z", "n_z", "nees_z")}
         table[c["_grid"]][c["_key"]] = {
@@ -484,9 +534,12 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
             "sinkage_rmse_mm": 1000.0 * math.sqrt(tot["sse_z"] / tot["n_z"]),
             "sinkage_nees": tot["nees_z"] / tot["n_z"]}
     best_slip = min(table["slip"], key=lambda k: table["slip"][k]["slip_rmse_pp"])
-    best_kf = min(table["kf"], key=lambda k: table["kf"][k]["sinkage_rmse_mm"])
-    best_imm = min(table["imm"], key=lambda k: table["imm"][k]["sinkage_rmse_mm"])
-    best_imm_p = min(table["imm_p"], key=lambda k: table["imm_p"][k]["sinkage_rmse_mm"])
+
+    def best_sinkage(grid: str) -> str:
+        # the least sinkage RMSE among the consistent candidates (all of them if none is)
+        ok = [k for k, v in table[grid].items() if v["sinkage_nees"] <= SINKAGE_NEES_MAX] or list(table[grid])
+        return min(ok, key=lambda k: table[grid][k]["sinkage_rmse_mm"])
+    best_kf, best_imm, best_imm_p, best_flow = (best_sinkage(g) for g in ("kf", "imm", "imm_p", "flow"))
     ma = {}
     for key, rawi, truth in (("slip", 0, "vehicle.slip"), ("z", 1, "vehicle.z")):
         msq = {}
@@ -506,16 +559,21 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     ep = EstimatorParams(**{k: v for k, v in base.items()})
     return {"seeds": list(seeds), "distance_m": distance_m, "filter": filter_type,
             # the estimator of the closed-loop runs whose sensor records were replayed
-            "closed_loop_estimator": {k: getattr(ep, k) for k in ("q_slip", "q_z", "sinkage_model") + IMM_KEYS},
+            "closed_loop_estimator": {k: getattr(ep, k) for k in ("q_slip", "q_z", "sinkage_model") + IMM_KEYS
+                                      + FLOW_KEYS},
             "q_slip": float(best_slip), "q_z": float(best_kf),
             "imm": dict(zip(IMM_KEYS, (float(v) for v in best_imm.split(",")))),
             "imm_pressure": dict(zip(IMM_KEYS, (float(v) for v in best_imm_p.split(",")))),
+            "flow": dict(zip(FLOW_KEYS, (float(v) for v in best_flow.split(",")))),
             "sinkage_rmse_mm": {"kf": table["kf"][best_kf]["sinkage_rmse_mm"],
                                 "imm": table["imm"][best_imm]["sinkage_rmse_mm"],
-                                "imm_pressure": table["imm_p"][best_imm_p]["sinkage_rmse_mm"]},
+                                "imm_pressure": table["imm_p"][best_imm_p]["sinkage_rmse_mm"],
+                                "flow": table["flow"][best_flow]["sinkage_rmse_mm"]},
             "grid_slip": table["slip"], "grid_kf_q_z": table["kf"],
             "grid_imm": {"keys": list(IMM_KEYS), "scores": table["imm"]},
             "grid_imm_pressure": {"keys": list(IMM_KEYS), "scores": table["imm_p"]},
+            "grid_flow": {"keys": list(FLOW_KEYS), "scores": table["flow"]},
+            "sinkage_nees_max": SINKAGE_NEES_MAX,
             "ma_window_slip_s": ma["slip"]["best_s"], "ma_window_z_s": ma["z"]["best_s"],
             "ma_scores": {k: {f"{w:g}": s for w, s in v["rmse"].items()} for k, v in ma.items()}}
 

@@ -89,6 +89,14 @@ def test_estimator_timing_follows_the_algorithm(system):
     s.set("estimator.input_delay", 0.02)  # the user's value
     align_estimator_timing(s, "jacobi")
     assert s.components["estimator"].parameters["input_delay"] == 0.02
+    # the flow balance's fan_cmd_lag the same way: 1 under Gauss-Seidel, 2 under Jacobi, the user's kept
+    est = s.components["estimator"].parameters
+    assert est["sinkage_model"] == 3 and est["fan_cmd_lag"] == 2
+    align_estimator_timing(s, "gauss-seidel")
+    assert est["fan_cmd_lag"] == 1
+    s.set("estimator.fan_cmd_lag", 2)
+    align_estimator_timing(s, "gauss-seidel")
+    assert est["fan_cmd_lag"] == 2
     plain = default_system(estimation=False)
     align_estimator_timing(plain, "jacobi")  # no estimator: nothing to do
     assert "estimator" not in plain.components

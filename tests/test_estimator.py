@@ -258,7 +258,7 @@ def test_mode_probability_rises_at_a_step_in_z():
 
 def test_imm_parameters_validated():
     for bad in ({"p_stay_quiet": 1.0}, {"p_stay_manoeuvre": 0.0}, {"mu_manoeuvre0": 0.0},
-                {"q_z_quiet": 0.0}, {"q_z_manoeuvre": -1.0}, {"sinkage_model": 3}, {"z_init": 3},
+                {"q_z_quiet": 0.0}, {"q_z_manoeuvre": -1.0}, {"sinkage_model": 4}, {"z_init": 3},
                 {"W": 0.0}, {"A_C": -1.0}, {"track_B": 0.0}, {"track_theta": 90.0}, {"soil_k_p": 0.0},
                 {"soil_m_m": -1.0}):
         with pytest.raises(ParameterError):
