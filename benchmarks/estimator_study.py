@@ -9,7 +9,9 @@ never the evaluation seeds), then off-line replays of the estimator on their sen
 * the sinkage RMSE and share of the squared error by stretch of the path (start, steady, soft
   patch entry/on/exit) with the default estimator;
 * the pooled sinkage RMSE with a wrong copy of the plant in the estimator (the pressure input
-  of sinkage_model 2 uses the vehicle weight, cushion area and soil shape) and without the
+  of sinkage_model 2 uses the vehicle weight, cushion area and soil shape; the flow balance of
+  sinkage_model 3, the default system's, the plenum's fan, skirt and lag and the vehicle's plate),
+  without the flow-bias estimate, without the flow balance (sinkage_model 2) and without the
   pressure input (sinkage_model 1 with its own tuned values).
 
 The numbers are quoted in docs/estimation.md ("Against the targets").
@@ -39,6 +41,19 @@ def _cases(base: dict) -> dict[str, dict]:
             "W +10 %": {"W": 1.1 * base["W"]},
             "W -10 %": {"W": 0.9 * base["W"]},
             "A_C +10 %": {"A_C": 1.1 * base["A_C"]},
+            "plenum Q_max +10 %": {"plenum_Q_max": 1.1 * base["plenum_Q_max"]},
+            "plenum D_c -10 %": {"plenum_D_c": 0.9 * base["plenum_D_c"]},
+            "plenum h_c +10 %": {"plenum_h_c": 1.1 * base["plenum_h_c"]},
+            "plenum tau_fan +10 %": {"plenum_tau_fan": 1.1 * base["plenum_tau_fan"]},
+            "vehicle k_s +10 %": {"vehicle_k_s": 1.1 * base["vehicle_k_s"]},
+            "vehicle H0 +5 mm": {"vehicle_H0": base["vehicle_H0"] + 0.005},
+            "vehicle H0 +2 mm": {"vehicle_H0": base["vehicle_H0"] + 0.002},
+            "vehicle H0 -2 mm": {"vehicle_H0": base["vehicle_H0"] - 0.002},
+            "vehicle H0 +2 mm, no bias estimate": {"vehicle_H0": base["vehicle_H0"] + 0.002, "tau_flow_bias": 0.0},
+            "plenum D_c -10 %, no bias estimate": {"plenum_D_c": 0.9 * base["plenum_D_c"], "tau_flow_bias": 0.0},
+            "no bias estimate (tau_flow_bias 0)": {"tau_flow_bias": 0.0},
+            "flow update linearised (flow_update 0)": {"flow_update": 0},
+            "model 2 (no flow balance)": {"sinkage_model": 2},
             "model 1 (no pressure input)": dict(MODEL_1)}
 
 
