@@ -824,47 +824,47 @@ class Estimator(Subsystem):
         mu = imm.mu.copy()
         y_quiet = None
         for j, kf in enumerate(imm.filters):
-            xj, Pj = kf.x, kf.P
-            g = p.vehicle_H0 - float(xj[0, 0]) + s
+            # the 2x2 algebra in floats (numpy's per-call cost dominates at this size)
+            z_j, zd_j = float(kf.x[0, 0]), float(kf.x[1, 0])
+            Pzz, Pzd, Pdd = float(kf.P[0, 0]), float(kf.P[0, 1]), float(kf.P[1, 1])
+            g = p.vehicle_H0 - z_j + s
             # h'(g) = (1 + g / sqrt(g^2 + eps^2)) / 2
             dh = 0.5 * (1.0 + g / math.hypot(g, pp.gap_smooth))
             R = p.sigma_flow ** 2 + (p.sigma_flow_gap * dh) ** 2
             if p.flow_update == 0:
                 # EKF: h(x) = z_dot - f(z), f(z) = Q_leak(p, h(H0 - z + s)) / A_C, linearised at x_j:
-                # H = [f'(z), 1] with f'(z) = Q_leak h'(g) / (h A_C)  (Q_leak ~ h)
+                # H = [-f'(z), 1] with -f'(z) = Q_leak h'(g) / (h A_C)  (Q_leak ~ h)
                 hg = leak_gap(g, pp)
                 f_mean = leakage_flow(pb, hg, pp) / p.A_C
-                H = np.array([[f_mean / hg * dh, 1.0]])
-                # S = H P H' + R;  P_xy = P H'
-                S = float((H @ Pj @ H.T)[0, 0]) + R
-                Pxy = (Pj @ H.T)[:, 0]
+                Hz = f_mean / hg * dh
+                # P_xy = P H';  S = H P H' + R
+                Pxy0, Pxy1 = Pzz * Hz + Pzd, Pzd * Hz + Pdd
+                S = Hz * Pxy0 + Pxy1 + R
             else:
                 # Gauss-Hermite: the moments of f(z) over z ~ N(z_j, P_zz) by quadrature, the rate linear
                 # (Ito & Xiong 2000).  The leak gap has a kink where the plate meets the ground, so the
                 # linearisation at the mean is overconfident while the sinkage is uncertain:
                 # E f = sum w_i f(z_i);  C_zf = sum w_i (z_i - z)(f_i - E f);  V_f = sum w_i (f_i - E f)^2;
                 # C_{z_dot f} = (P_{z z_dot} / P_zz) C_zf  (z_dot regressed on z, exact for a Gaussian)
-                Pzz, Pzd, Pdd = float(Pj[0, 0]), float(Pj[0, 1]), float(Pj[1, 1])
-                sd = math.sqrt(max(Pzz, 0.0))
-                zi = float(xj[0, 0]) + sd * _GH_X
-                fi = np.array([leakage_flow(pb, leak_gap(p.vehicle_H0 - zk + s, pp), pp) for zk in zi]) / p.A_C
-                f_mean = float(np.dot(_GH_W, fi))
+                dz = math.sqrt(max(Pzz, 0.0)) * _GH_X
+                fi = leakage_flow(pb, leak_gap(p.vehicle_H0 - z_j - dz + s, pp), pp) / p.A_C
+                f_mean = float(_GH_W @ fi)
                 df = fi - f_mean
-                C_zf = float(np.dot(_GH_W, (zi - float(xj[0, 0])) * df))
-                V_f = float(np.dot(_GH_W, df * df))
+                C_zf = float(_GH_W @ (dz * df))
+                V_f = float(_GH_W @ (df * df))
                 C_df = Pzd / Pzz * C_zf if Pzz > 0.0 else 0.0
                 # S = Var(z_dot - f) + R;  P_xy = [Cov(z, z_dot - f), Cov(z_dot, z_dot - f)]
                 S = Pdd + V_f - 2.0 * C_df + R
-                Pxy = np.array([Pzd - C_zf, Pdd - C_df])
-            m_hat[j] = float(xj[1, 0]) - f_mean
+                Pxy0, Pxy1 = Pzd - C_zf, Pdd - C_df
+            m_hat[j] = zd_j - f_mean
             y = m - m_hat[j]
             if j == QUIET:
                 y_quiet = y
             # K = P_xy / S;  x = x + K y;  P = P - K S K'
-            K = (Pxy / S).reshape(2, 1)
-            kf.x = xj + K * y
-            Pn = Pj - (K @ K.T) * S
-            kf.P = 0.5 * (Pn + Pn.T)
+            K0, K1 = Pxy0 / S, Pxy1 / S
+            kf.x = np.array([[z_j + K0 * y], [zd_j + K1 * y]])
+            P01 = Pzd - K0 * K1 * S
+            kf.P = np.array([[Pzz - K0 * K0 * S, P01], [P01, Pdd - K1 * K1 * S]])
             S_all[j] = S
             # Lambda_j = N(y; 0, S)
             lik[j] = math.exp(-0.5 * y * y / S) / math.sqrt(2.0 * math.pi * S)

@@ -102,13 +102,16 @@ def _sqrt_reg(x: float, x_lin: float) -> float:
     return x / math.sqrt(x_lin)
 
 
-def leak_gap(plate_gap: float, params: PlenumParams) -> float:
+def leak_gap(plate_gap, params: PlenumParams):
     """Leakage gap :math:`h = h_c + \\tfrac12 (g + \\sqrt{g^2 + \\epsilon^2})` [m].
 
     The skirt seals down to ``h_c`` when the plate reaches the ground; when the
     vehicle rides higher the gap opens by the (smooth) positive part of ``plate_gap``.
+    ``plate_gap`` may be a float or a numpy array (element-wise; the estimator's quadrature).
     """
     eps = params.gap_smooth
+    if isinstance(plate_gap, np.ndarray):
+        return params.h_c + 0.5 * (plate_gap + np.hypot(plate_gap, eps))
     return params.h_c + 0.5 * (plate_gap + math.hypot(plate_gap, eps))
 
 
@@ -117,7 +120,8 @@ def leakage_flow(p: float, h_leak: float, params: PlenumParams) -> float:
 
     .. math:: Q = h_c L_c D_c \\sqrt{2 p / \\rho}, \\qquad Q = 0 \\text{ for } p \\le 0
 
-    linearised for ``p < p_reg`` (regularisation, see :class:`PlenumParams`).
+    linearised for ``p < p_reg`` (regularisation, see :class:`PlenumParams`).  ``h_leak`` may be
+    a numpy array (``p`` a float).
     """
     # P1 Eq. 11: Q = h L_c D_c sqrt(2 p / rho)
     return h_leak * params.L_c * params.D_c * math.sqrt(2.0 / params.rho) * _sqrt_reg(p, params.p_reg)

@@ -26,7 +26,9 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   with no state and no physics (built in a temporary folder), raw calls; with it
   ``realtime_bound_zero_physics``, the real-time factor 8 such FMUs (the default scenario's
   count) would allow at the default step with a master that cost nothing.
-* ``estimator_step_us``: one sample of the estimator filter (predict + the updates).
+* ``estimator_step_us``: one sample of the estimator filter (predict + the updates), the
+  component's default; ``estimator_step_us_flow``: the same with the default system's
+  sinkage_model 3 (the flow balance's update every sample).
 * ``sweep_speedup_2_workers``: a 16-run sweep (10 s runs) with 1 worker process vs 2 (wall time of
   :func:`heactv.system.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
   run_tasks starting its own cluster, worker start and FMU extraction included).  Target >= 1.7.
@@ -433,6 +435,21 @@ def bench_estimator(n: int) -> dict[str, Any]:
             x = est.update_discrete(k * T, x, u)
         out[f"estimator_step_us_{label}"] = (time.perf_counter() - t0) / n * 1e6
     out["estimator_step_us"] = out["estimator_step_us_ekf"]
+    # the default system's sinkage_model 3 (EKF): the flow balance's update every sample
+    est = Estimator(Estimator.params_class(sinkage_model=3))
+    x = est.initial_state()
+    u = est.default_inputs().copy()
+    names = [s.name for s in Estimator.inputs]
+    for n_valid in ("omega_sprocket_valid", "v_valid", "a_x_valid", "z_valid", "p_cushion_valid"):
+        u[names.index(n_valid)] = 1.0
+    u[names.index("p_cushion_meas")] = 2000.0
+    u[names.index("fan_speed_cmd")] = 250.0
+    T = 1.0 / est.params.rate
+    x = est.update_discrete(0.0, x, u)
+    t0 = time.perf_counter()
+    for k in range(1, n + 1):
+        x = est.update_discrete(k * T, x, u)
+    out["estimator_step_us_flow"] = (time.perf_counter() - t0) / n * 1e6
     return out
 
 

@@ -307,3 +307,13 @@ def test_fmu_rollback_and_serialize(fmus):
 if __name__ == "__main__":
     write_reference()
     print(f"wrote {REFERENCE}")
+
+
+def test_leak_gap_and_leakage_accept_arrays():
+    # the estimator's Gauss-Hermite nodes go through leak_gap and leakage_flow as one array
+    from heactv.components.plenum import PlenumParams, leak_gap, leakage_flow
+    pp = PlenumParams()
+    g = np.linspace(-0.01, 0.01, 41)
+    want = np.array([leakage_flow(2000.0, leak_gap(float(v), pp), pp) for v in g])
+    np.testing.assert_allclose(leakage_flow(2000.0, leak_gap(g, pp), pp), want, rtol=1e-15, atol=0,
+                               err_msg="array path = scalar path")
