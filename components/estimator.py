@@ -85,6 +85,7 @@ deep-copies them, :meth:`set_extra_state` restores them exactly.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -95,10 +96,11 @@ from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, M
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
 from .plenum import PlenumParams, fan_flow, leak_gap, leakage_flow
+from .terrain import TerrainParams
 from .vehicle import VehicleParams
 
 __all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB", "QUIET", "MANOEUVRE", "track_load_shape",
-           "pressure_sinkage_increment"]
+           "pressure_sinkage_increment", "plant_copies"]
 
 #: indices of the filter state
 IV, II, IZ, IZD, IB = 0, 1, 2, 3, 4
@@ -110,13 +112,15 @@ _ONE_MINUS_I_MIN = 0.05  # keeps v/(r(1-i)) finite for any sigma point
 
 def _plant_copy(cls: type, name: str, use: str) -> object:
     """A parameter field that copies ``cls.name`` (default, unit, range, doc) for the estimator's
-    plant model: its source names the original, which the estimator's value must equal."""
+    plant model: its source names the original, which the estimator's value must equal.  The
+    field's metadata keeps ``copy_of = (cls, name)`` (:func:`plant_copies`)."""
     f = cls.__dataclass_fields__[name]
     m = f.metadata
     module = cls.__module__.rsplit(".", 1)[-1]
-    return param(f.default, m["unit"], f"{module}.py {cls.__name__}.{name} ({m['source']}); must equal the plant's",
+    decl = param(f.default, m["unit"], f"{module}.py {cls.__name__}.{name} ({m['source']}); must equal the plant's",
                  low=m["low"], high=m["high"], low_open=m["low_open"], high_open=m["high_open"],
                  doc=f"{m['doc']} (the plant's, {use})")
+    return dataclasses.field(default=decl.default, metadata={**decl.metadata, "copy_of": (cls, name)})
 
 
 @dataclass(frozen=True)
@@ -197,19 +201,12 @@ class EstimatorParams(Parameters):
                         doc="sinkage initialisation: the prior z0, std_z0 (0) or the first valid ultrasonic "
                             "sample, z = z_m with Var z = sigma_z^2 (1)")
     # quasi-static load balance of the cushion-pressure input (sinkage_model 2); must match the plant
-    W: float = param(3433.5, "N", "vehicle.py VehicleParams.W (P1 Table 1, loaded); must equal the vehicle's "
-                     "weight", low=0.0, low_open=True, doc="vehicle weight (sinkage_model 2)")
-    A_C: float = param(0.544, "m2", "plenum.py PlenumParams.A_C (P1 Table 1, 0.80 x 0.68 m plate)", low=0.0,
-                       low_open=True, doc="cushion area: F_lift = A_C p_cushion (sinkage_model 2)")
-    track_B: float = param(0.254, "m", "terrain.py TerrainParams.B (P1 Table 1)", low=0.0, low_open=True,
-                           doc="width of one track (sinkage_model 2)")
-    track_L_YZ: float = param(1.0, "m", "terrain.py TerrainParams.L_YZ (P1 Table 1)", low=0.0, low_open=True,
-                              doc="track contact length at zero sinkage (sinkage_model 2)")
-    track_theta: float = param(30.0, "deg", "terrain.py TerrainParams.theta (assumption there)", low=0.0,
-                               high=90.0, low_open=True, high_open=True,
-                               doc="track approach angle (sinkage_model 2)")
-    track_R_rs: float = param(0.1, "m", "terrain.py TerrainParams.R_rs (= the sprocket radius)", low=0.0,
-                              doc="rear sprocket radius of the track entry segment (sinkage_model 2)")
+    W: float = _plant_copy(VehicleParams, "W", "sinkage_model 2")
+    A_C: float = _plant_copy(PlenumParams, "A_C", "F_lift = A_C p_cushion; sinkage_models 2, 3")
+    track_B: float = _plant_copy(TerrainParams, "B", "sinkage_model 2")
+    track_L_YZ: float = _plant_copy(TerrainParams, "L_YZ", "sinkage_model 2")
+    track_theta: float = _plant_copy(TerrainParams, "theta", "sinkage_model 2")
+    track_R_rs: float = _plant_copy(TerrainParams, "R_rs", "sinkage_model 2")
     soil_k_p: float = param(59650.0, "N/m3", "P2 Table 1 (Sarawak), the terrain's base soil; only m_m/k_p "
                             "enters (the stiffness scale cancels)", low=0.0, low_open=True,
                             doc="underlying peat stiffness of the pressure-sinkage shape (sinkage_model 2)")
@@ -279,6 +276,13 @@ class EstimatorParams(Parameters):
     ukf_beta: float = param(2.0, "1", "Wan & van der Merwe (2000): optimal for Gaussians", low=0.0,
                             doc="UKF beta")
     ukf_kappa: float = param(0.0, "1", "assumption", low=-4.0, doc="UKF kappa")
+
+
+def plant_copies() -> dict[str, tuple[type, str]]:
+    """The estimator parameters that copy a plant parameter: ``{name: (plant params class, field)}``
+    (``W``, ``A_C``, ``track_*``, ``plenum_*``, ``vehicle_*``; the soil shape is the base soil's,
+    whose stiffness scale cancels, so it is not a copy of one plant field)."""
+    return {f.name: f.metadata["copy_of"] for f in dataclasses.fields(EstimatorParams) if "copy_of" in f.metadata}
 
 
 #: the track load W - A_C p_m is floored at this fraction of W in the pressure input (the cushion never

@@ -269,21 +269,16 @@ def load_balance_parameters(scenario: Mapping[str, Any] = SCENARIO) -> dict[str,
     geometry and base soil; for the flow balance (sinkage_model 3) the plenum's fan, skirt and
     volume (``plenum_*``) and the vehicle's plate (``vehicle_H0``, ``vehicle_k_s``, ``vehicle_c_s``,
     ``vehicle_s0``), as :func:`scenario_parameters` sets the plant."""
-    from heactv.components.estimator import EstimatorParams
+    from heactv.components.estimator import plant_copies
     from heactv.components.plenum import PlenumParams
     from heactv.components.terrain import TerrainParams
     from heactv.components.vehicle import VehicleParams
-    tp = TerrainParams()
     plant = scenario_parameters(scenario)
-    pp = PlenumParams(**plant.get("plenum", {}))
-    vp = VehicleParams(**plant.get("vehicle", {}))
-    out = {"W": float(scenario["payload_weight_N"]), "A_C": float(pp.A_C), "track_B": float(tp.B),
-           "track_L_YZ": float(tp.L_YZ), "track_theta": float(tp.theta), "track_R_rs": float(tp.R_rs),
-           "soil_k_p": float(SOIL_SARAWAK["k_p"]), "soil_m_m": float(SOIL_SARAWAK["m_m"])}
-    for name in EstimatorParams.__dataclass_fields__:
-        for prefix, plant_params in (("plenum_", pp), ("vehicle_", vp)):
-            if name.startswith(prefix):
-                out[name] = float(getattr(plant_params, name[len(prefix):]))
+    # the terrain's track geometry is not a scenario quantity: its defaults
+    built = {PlenumParams: PlenumParams(**plant.get("plenum", {})), VehicleParams: VehicleParams(**plant["vehicle"]),
+             TerrainParams: TerrainParams()}
+    out = {name: float(getattr(built[cls], field)) for name, (cls, field) in plant_copies().items()}
+    out.update(soil_k_p=float(SOIL_SARAWAK["k_p"]), soil_m_m=float(SOIL_SARAWAK["m_m"]))
     return out
 
 

@@ -331,20 +331,23 @@ def test_estimator_area_is_its_own():
 
 
 def test_plant_copies_follow_the_plant():
-    # every plenum_*/vehicle_* copy has the plant's default, unit and range (_plant_copy), and the default
-    # system fills them from the plant it builds (H0 = 0.05 m there)
+    # every copy of a plant parameter (W, A_C, track_*, plenum_*, vehicle_*) has the plant's default, unit and
+    # range (_plant_copy), and the default system fills them from the plant it builds (H0 = 0.05 m there)
+    from heactv.components.estimator import plant_copies
+    from heactv.components.terrain import TerrainParams
     from heactv.system.default_system import load_balance_parameters
     ep = EstimatorParams()
     lb = load_balance_parameters()
-    info = {cls: {i.name: i for i in cls.info()} for cls in (EstimatorParams, PlenumParams, VehicleParams)}
-    for name in EstimatorParams.__dataclass_fields__:
-        for prefix, cls in (("plenum_", PlenumParams), ("vehicle_", VehicleParams)):
-            if name.startswith(prefix):
-                orig = name[len(prefix):]
-                assert getattr(ep, name) == getattr(cls(), orig), name
-                assert info[EstimatorParams][name].unit == info[cls][orig].unit, name
-                assert info[EstimatorParams][name].valid == info[cls][orig].valid, name
-                assert lb[name] == (H0 if name == "vehicle_H0" else getattr(cls(), orig)), name
+    copies = plant_copies()
+    assert {"W", "A_C", "track_B", "track_theta", "plenum_Q_max", "vehicle_H0"} <= set(copies)
+    assert {n for n in EstimatorParams.__dataclass_fields__ if n.startswith(("plenum_", "vehicle_"))} <= set(copies)
+    info = {cls: {i.name: i for i in cls.info()}
+            for cls in (EstimatorParams, PlenumParams, VehicleParams, TerrainParams)}
+    for name, (cls, orig) in copies.items():
+        assert getattr(ep, name) == getattr(cls(), orig), name
+        assert info[EstimatorParams][name].unit == info[cls][orig].unit, name
+        assert info[EstimatorParams][name].valid == info[cls][orig].valid, name
+        assert lb[name] == (H0 if name == "vehicle_H0" else getattr(cls(), orig)), name
 
 
 def test_quadrature_is_less_overconfident_near_the_kink(step):
