@@ -2,7 +2,7 @@
 
     python -m benchmarks.adaptive_study [--out docs] [--tolerances 1e-3,3e-4]
 
-Runs (in parallel, one dask worker process each, via heactv.system.sweep.run_tasks):
+Runs (in parallel, one dask worker process each, via heactv.system.studies.sweep.run_tasks):
 the reference (fixed 1 ms), the fixed step of the validation study (10 ms), and the
 adaptive master at each tolerance; all to the scenario's stop condition (x >= 50 m).
 Writes the section "Error-controlled variable step" of docs/accuracy.md (between markers that
@@ -26,7 +26,7 @@ VARS = CRITERION + ["vehicle.x", "vehicle.slip", "vehicle.load_ratio", "electric
 
 
 def _system():
-    from heactv.system.default_system import default_system
+    from heactv.system.vehicle.scenario import default_system
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return default_system(estimation=False)
@@ -35,10 +35,10 @@ def _system():
 def run_case(case: dict) -> dict:
     """One run (a task): fixed step or adaptive; returns times, columns, steps, cost."""
     import warnings
-    from heactv.system.adaptive import run_adaptive
-    from heactv.system.master import Master
+    from heactv.system.engine.adaptive import run_adaptive
+    from heactv.system.engine.master import Master
     s = case["system"]
-    cond = s.metadata.get("stop_condition")
+    cond = s.experiment.stop_condition
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -82,7 +82,7 @@ def main(argv=None):
     ap.add_argument("--h-max", type=float, default=0.025)
     ap.add_argument("--cache", default=None, help="folder keeping the fixed-step runs between calls")
     a = ap.parse_args(argv)
-    from heactv.system.sweep import run_tasks
+    from heactv.system.studies.sweep import run_tasks
     s = _system()
     tols = [float(x) for x in a.tolerances.split(",")]
     import pickle
@@ -155,7 +155,7 @@ def main(argv=None):
              "System: the plain default system (`default_system(estimation=False)`: truth-fed controller, "
              "6 FMUs), to the stop condition `vehicle.x >= 50`.  Reference: fixed step "
              f"{a.h_ref * 1e3:g} ms.  Fixed step of the validation study: {a.h_fixed * 1e3:g} ms (Jacobi).  "
-             "Adaptive: `heactv.system.adaptive.run_adaptive` (step doubling on every connected output, "
+             "Adaptive: `heactv.system.engine.adaptive.run_adaptive` (step doubling on every connected output, "
              f"mixed test |d| <= tol + tol |y|, h_min 0.2 ms, h_max {a.h_max * 1e3:g} ms, h0 = 10 ms).  "
              "Errors: |y - y_ref| over the common time span (the reference linearly interpolated at "
              "the run's communication points): time-RMS (first table) and maximum (second table).  "
@@ -200,7 +200,7 @@ def main(argv=None):
     else:
         lines.append("**Result**: no tolerance of this study reached the fixed-step error on every variable.")
     # the study is a section of docs/accuracy.md (between markers that `heactv accuracy` keeps)
-    from heactv.system.accuracy import replace_adaptive_block
+    from heactv.system.studies.accuracy import replace_adaptive_block
     section = ["## Error-controlled variable step", ""] + lines[2:]
     doc = out / "accuracy.md"
     doc.write_text(replace_adaptive_block(doc.read_text() if doc.exists() else "# Co-simulation accuracy\n",

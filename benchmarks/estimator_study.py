@@ -4,7 +4,7 @@
 
 Closed-loop runs of the default scenario on the given sensor seeds (default: the tuning seeds,
 never the evaluation seeds), then off-line replays of the estimator on their sensor records
-(heactv.system.estimation.replay_estimator, the runs' own input timing):
+(heactv.system.studies.estimation.replay_estimator, the runs' own input timing):
 
 * the sinkage RMSE and share of the squared error by stretch of the path (start, steady, soft
   patch entry/on/exit) with the default estimator;
@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="also write the numbers to this file")
     a = ap.parse_args(argv)
     from heactv.components.vehicle import VehicleParams
-    from heactv.system.default_system import SCENARIO, estimation_parameters
-    from heactv.system.estimation import T_SKIP, _input_lead, make_params, replay_estimator, run_all
+    from heactv.system.vehicle.scenario import SCENARIO, estimation_parameters
+    from heactv.system.studies.estimation import T_SKIP, _input_lead, make_params, replay_estimator, run_all
     seeds = _seeds(a.seeds)
     plist = [dict(p, keep_columns=True) for p in make_params(len(seeds), seed_base=seeds[0],
                                                             allow_tuning_seeds=True)]

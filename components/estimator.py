@@ -147,7 +147,7 @@ class EstimatorParams(Parameters):
     input_delay: float = param(0.0, "s", "assumption: 0 for a host that passes values within the step "
                                "(Gauss-Seidel with the sensors first: the default system); the communication "
                                "step under Jacobi (the sensors' output of sample k reaches the estimator one "
-                               "step after t_k); heactv.system.default_system.estimator_input_delay", low=0.0,
+                               "step after t_k); heactv.system.vehicle.scenario.estimator_input_delay", low=0.0,
                                doc="transport delay of the measurements: sample k of a sensor is taken as "
                                    "arrived at t0 + k T_m + input_delay")
     v_min_encoder: float = param(0.0, "m/s", "assumption: slip is ill-defined near standstill (the "
@@ -176,19 +176,19 @@ class EstimatorParams(Parameters):
                                    "by the measured cushion pressure through the quasi-static load balance (2), "
                                    "or model 2 plus the plenum's flow balance as a sinkage-rate measurement, "
                                    "which needs the fan_speed_cmd input (3)")
-    q_z_quiet: float = param(1e-7, "m2/s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+    q_z_quiet: float = param(1e-7, "m2/s", "tuned: heactv.system.studies.estimation.tune() on the tuning seeds "
                              "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                              low=0.0, low_open=True,
                              doc="IMM quiet model: random-walk intensity of z (z_dot = 0)")
-    q_z_manoeuvre: float = param(0.3, "m2/s3", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+    q_z_manoeuvre: float = param(0.3, "m2/s3", "tuned: heactv.system.studies.estimation.tune() on the tuning seeds "
                                  "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                                  low=0.0, low_open=True,
                                  doc="IMM manoeuvre model: white-noise acceleration intensity of z")
-    p_stay_quiet: float = param(0.9998, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+    p_stay_quiet: float = param(0.9998, "1", "tuned: heactv.system.studies.estimation.tune() on the tuning seeds "
                                 "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                            low=0.0, high=1.0, low_open=True, high_open=True,
                            doc="IMM: probability of staying in the quiet model over one estimator period")
-    p_stay_manoeuvre: float = param(0.95, "1", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+    p_stay_manoeuvre: float = param(0.95, "1", "tuned: heactv.system.studies.estimation.tune() on the tuning seeds "
                                     "(sinkage_model 2 grid; docs/estimation.md, Tuning)",
                                low=0.0, high=1.0, low_open=True, high_open=True,
                                doc="IMM: probability of staying in the manoeuvre model over one estimator "
@@ -213,7 +213,7 @@ class EstimatorParams(Parameters):
     soil_m_m: float = param(7420.0, "N/m3", "P2 Table 1 (Sarawak), the terrain's base soil", low=0.0,
                             doc="surface mat stiffness of the pressure-sinkage shape (sinkage_model 2)")
     # the plenum's flow balance as a sinkage-rate measurement (sinkage_model 3, docs/estimation.md)
-    sigma_flow: float = param(0.04, "m/s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+    sigma_flow: float = param(0.04, "m/s", "tuned: heactv.system.studies.estimation.tune() on the tuning seeds "
                               "(sinkage_model 3 grid; mean flow NIS 0.11: the error is correlated model error)",
                               low=0.0, low_open=True,
                               doc="noise of the flow-balance sinkage-rate measurement (sinkage_model 3)")
@@ -221,13 +221,13 @@ class EstimatorParams(Parameters):
                                   "least certain term once the plate rides high", low=0.0,
                                   doc="extra flow-measurement noise per unit slope h'(g) of the leak gap "
                                       "(sinkage_model 3)")
-    tau_flow_bias: float = param(0.3, "s", "tuned: heactv.system.estimation.tune() on the tuning seeds "
+    tau_flow_bias: float = param(0.3, "s", "tuned: heactv.system.studies.estimation.tune() on the tuning seeds "
                                  "(sinkage_model 3 grid)", low=0.0,
                                  doc="time constant of the flow-balance bias estimate, a low-pass of the quiet "
                                      "model's flow innovation; 0: no bias estimate (sinkage_model 3)")
     fan_cmd_lag: int = param(1, "1", "docs/estimation.md, Timing: 1 under Gauss-Seidel with the controller and "
                              "the sensors before the estimator (the default system), 2 under Jacobi; "
-                             "heactv.system.default_system.estimator_fan_cmd_lag", choices={1: "1 instant",
+                             "heactv.system.vehicle.scenario.estimator_fan_cmd_lag", choices={1: "1 instant",
                                                                                             2: "2 instants"},
                              doc="the pressure change between the samples arriving at instants k-1 and k was "
                                  "driven by the fan_speed_cmd received at instant k - fan_cmd_lag (sinkage_model 3)")

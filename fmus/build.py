@@ -20,12 +20,20 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Iterable
+import zipfile
+from typing import Iterable, Sequence
 
 from .. import components as _components
 from ..components.errors import HeactvError
 
-__all__ = ["SHIMS", "build_fmu", "build_all", "default_build_dir", "carried_hash"]
+__all__ = ["SHIMS", "build_fmu", "build_all", "default_build_dir", "carried_hash", "fmu_is_current",
+           "ensure_fmus", "build_in_subprocess", "BuildError"]
+
+
+
+class BuildError(HeactvError):
+    """An FMU could not be built, or is missing or stale where building is not allowed."""
+
 
 HERE = Path(__file__).resolve().parent
 COMPONENTS = Path(_components.__file__).resolve().parent
@@ -163,3 +171,67 @@ def _installed_pythonfmu_builder():
 def build_all(out_dir: str | Path | None = None, names: Iterable[str] | None = None) -> dict[str, Path]:
     """Build every FMU (or those named); returns ``{name: path}``."""
     return {n: build_fmu(n, out_dir) for n in (names or SHIMS)}
+
+
+# ----------------------------------------------------------------------------------------
+# freshness: build what is missing or stale, in a child process
+# ----------------------------------------------------------------------------------------
+def fmu_is_current(path: Path, name: str) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        digest = carried_hash(COMPONENTS, HERE / SHIMS[name])
+        with zipfile.ZipFile(path) as z:
+            return any(n.startswith(f"resources/heactv_{digest}/") for n in z.namelist())
+    except (OSError, zipfile.BadZipFile, KeyError):
+        return False
+
+
+def ensure_fmus(names: Sequence[str], build_dir: str | Path | None = None, *, build: bool = True) -> dict[str, Path]:
+    """Paths of the FMUs ``names`` in ``build_dir``; (re)build those missing or stale.
+
+    The build runs in a child Python process (:func:`build_in_subprocess`): a process that
+    built pythonfmu FMUs (pythonfmu's builder executes each shim to write its model
+    description) and then instantiated them aborted at exit with a corrupted heap in about
+    1 of 15 runs here (never when the build ran in another process, 0 of 40).
+    """
+    out = Path(build_dir) if build_dir is not None else default_build_dir()
+    paths, stale = {}, []
+    for n in names:
+        if n not in SHIMS:
+            raise BuildError(f"no FMU shim for component {n!r} (known: {', '.join(SHIMS)})")
+        p = out / f"{n}.fmu"
+        if not fmu_is_current(p, n):
+            if not build:
+                raise BuildError(f"FMU {p} is missing or stale; run `heactv build-fmus`")
+            stale.append(n)
+        paths[n] = p
+    if stale:
+        build_in_subprocess(stale, out)
+    return paths
+
+
+def build_in_subprocess(names: Sequence[str | Path], out: Path, *, components_dir: str | Path | None = None,
+                        fmu_name: str | None = None) -> list[Path]:
+    """Build the FMUs ``names`` (subsystem names or shim paths) into ``out`` with
+    :func:`heactv.fmus.build.build_fmu` (``components_dir``, ``fmu_name`` passed on; ``fmu_name``
+    only with one name), in a child process of the same interpreter; returns their paths.  The
+    child's error (its last lines) becomes :class:`BuildError`.  A process that builds with pythonfmu's
+    builder and then runs FMUs may abort at exit (docs/reliability.md): build through this."""
+    import json
+    import subprocess
+    import sys
+    if fmu_name is not None and len(names) != 1:
+        raise ValueError("fmu_name needs exactly one FMU to build")
+    code = ("import json, sys\nfrom heactv.fmus.build import build_fmu\n"
+            "a = json.loads(sys.argv[1])\n"
+            "print(json.dumps([str(build_fmu(n, a['out'], components_dir=a['comp'], fmu_name=a['name']))"
+            " for n in a['names']]))\n")
+    args = json.dumps({"out": str(out), "names": [str(n) for n in names], "name": fmu_name,
+                       "comp": None if components_dir is None else str(components_dir)})
+    proc = subprocess.run([sys.executable, "-c", code, args], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        tail = " ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
+        raise BuildError(f"building the FMUs {', '.join(map(str, names))} into {out} failed "
+                           f"(exit {proc.returncode}): {tail}")
+    return [Path(p) for p in json.loads(proc.stdout.strip().splitlines()[-1])]

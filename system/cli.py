@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..components.errors import HeactvError
-from .errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
+from .engine.errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 
 __all__ = ["main"]
 
@@ -47,6 +47,27 @@ def _parse_value(text: str, where: str) -> Any:
     return int(v) if s.lstrip("+-").isdigit() else v
 
 
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def _isolate_list(text: str) -> str | list[str]:
+    """argparse type of --isolate: ``all`` or comma-separated component names."""
+    if text.strip() == "all":
+        return "all"
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of components or 'all'")
+    return names
+
+
 def _parse_assignments(items: Sequence[str] | None, what: str) -> list[tuple[str, str]]:
     out = []
     for it in items or []:
@@ -57,12 +78,22 @@ def _parse_assignments(items: Sequence[str] | None, what: str) -> list[tuple[str
     return out
 
 
-def _load_system(path: str | None, build_dir: str | None = None):
-    """An SSP file/folder, or the default scenario when ``path`` is None/"default"."""
+def _experiment_overrides(args) -> dict[str, Any]:
+    """The experiment fields the command line gives (None: not given)."""
+    return {"step": getattr(args, "step", None), "stop_time": getattr(args, "stop_time", None),
+            "algorithm": getattr(args, "algorithm", None),
+            "output_sampling": getattr(args, "output_sampling", None),
+            "tolerance": getattr(args, "tolerance", None),
+            "iterate_loops": True if getattr(args, "iterate_loops", False) else None}
+
+
+def _load_system(path: str | None, args=None):
+    """An SSP file/folder, or the default scenario when ``path`` is None/"default" (built for the
+    command line's algorithm and step, so that its estimator timing follows them)."""
     if path in (None, "default"):
-        from .default_system import default_system
-        return default_system(build_dir)
-    from .ssp import read_ssp
+        from .vehicle.scenario import default_system
+        return default_system(algorithm=getattr(args, "algorithm", None), step=getattr(args, "step", None))
+    from .engine.ssp import read_ssp
     p = Path(path)
     if not p.exists():
         raise UsageError(f"system file not found: {p}")
@@ -70,74 +101,13 @@ def _load_system(path: str | None, build_dir: str | None = None):
 
 
 def _apply_sets(system, sets: list[tuple[str, str]]) -> None:
-    from .description import split_name
-    from .fmu import load_fmu
-    from .master import _convert
+    from .engine.checks import assign_value
     for key, raw in sets:
-        comp, var = split_name(key, "--set name")
-        try:
-            c = system.component(comp)
-        except UsageError as exc:
-            raise UsageError(f"--set {key}: {exc}") from None
-        fmu = load_fmu(c.fmu)
-        v = fmu.variables.get(var)
-        if v is None:
-            raise UsageError(f"--set {key}: component {comp!r} ({fmu.path.name}) has no variable {var!r}")
-        if v.causality not in ("parameter", "input"):
-            raise UsageError(f"--set {key}: {key} has causality {v.causality!r}; only parameters and "
-                             f"inputs can be set")
-        value = _parse_value(raw, f"--set {key}")
-        try:
-            value = _convert(value, v.type, f"--set {key}")
-        except SystemDescriptionError as exc:
-            raise UsageError(str(exc)) from None
-        if v.causality == "parameter":
-            c.parameters[var] = value
-        else:
-            c.start_values[var] = value
-
-
-def check_replacement(system, comp: str, new_fmu: str | Path) -> None:
-    """The new FMU must offer every connected variable of ``comp`` with the same type and
-    causality (and unit when both declare one), and every parameter the system sets."""
-    from .fmu import load_fmu
-    try:
-        c = system.component(comp)
-    except UsageError as exc:
-        raise UsageError(f"--replace {comp}={new_fmu}: {exc}") from None
-    p = Path(new_fmu)
-    if not p.is_file():
-        raise UsageError(f"--replace {comp}: FMU file not found: {p}")
-    old, new = load_fmu(c.fmu), load_fmu(p)
-    names = []
-    for conn in system.connections:
-        if conn.src_component == comp:
-            names.append(conn.src_variable)
-        if conn.dst_component == comp:
-            names.append(conn.dst_variable)
-    for var in dict.fromkeys(names):
-        a, b = old.variables.get(var), new.variables.get(var)
-        if b is None:
-            raise UsageError(f"--replace {comp}={p}: the new FMU has no variable {var!r} "
-                             f"(connected in the system)")
-        if a is not None:
-            if a.type != b.type:
-                raise UsageError(f"--replace {comp}={p}: variable {var!r} is {b.type}, the system "
-                                 f"connects a {a.type}")
-            if a.causality != b.causality:
-                raise UsageError(f"--replace {comp}={p}: variable {var!r} has causality {b.causality!r}, "
-                                 f"expected {a.causality!r}")
-            if a.unit and b.unit and a.unit != b.unit:
-                raise UsageError(f"--replace {comp}={p}: variable {var!r} has unit {b.unit!r}, "
-                                 f"expected {a.unit!r}")
-    for pname in c.parameters:
-        if pname not in new.variables:
-            raise UsageError(f"--replace {comp}={p}: the new FMU has no parameter {pname!r} "
-                             f"(set by the system)")
-    c.fmu = p
+        assign_value(system, key, _parse_value(raw, f"--set {key}"), where="--set")
 
 
 def _apply_replaces(system, reps: list[tuple[str, str]]) -> None:
+    from .engine.checks import check_replacement
     for comp, path in reps:
         check_replacement(system, comp, path)
 
@@ -199,7 +169,7 @@ def cmd_inspect(args) -> int:
     if not p.exists():
         raise UsageError(f"file not found: {p}")
     if p.suffix.lower() == ".fmu":
-        from .fmu import load_fmu
+        from .engine.fmu import load_fmu
         fmu = load_fmu(p)
         md = fmu.model_description
         print(f"FMU {p}: model {md.modelName!r}, FMI {md.fmiVersion}, generated by {md.generationTool}")
@@ -219,8 +189,11 @@ def cmd_inspect(args) -> int:
             print(f"  {o} <- {'(all inputs: undeclared)' if d is None else (', '.join(d) or '-')}")
         return EXIT_OK
     system = _load_system(str(p))
-    print(f"system {system.name!r} from {p}: start {system.start_time:g} s, stop {system.stop_time:g} s"
-          + (f", step {system.step:g} s" if system.step else ""))
+    ex = system.experiment
+    print(f"system {system.name!r} from {p}: start {ex.start_time:g} s, stop {ex.stop_time:g} s"
+          + (f", step {ex.step:g} s" if ex.step else "") + f", {ex.algorithm}, outputs {ex.output_sampling}"
+          + (f", stop when {ex.stop_condition}" if ex.stop_condition else "")
+          + (", loops iterated" if ex.iterate_loops else ""))
     print("components:")
     for c in system.components.values():
         print(f"  {c.name}: {c.fmu.name}")
@@ -233,31 +206,20 @@ def cmd_inspect(args) -> int:
 
 
 def _run_system(system, args, out: Path | None, progress: bool, record=None):
-    from .master import Master
-    step = args.step if args.step is not None else system.step
-    if step is None:
-        raise UsageError("no step size: give --step (the system does not define one)")
-    stop = args.stop_time
-    algorithm = args.algorithm or system.metadata.get("algorithm", "jacobi")
-    from .default_system import align_estimator_timing
-    # the adaptive master exchanges Jacobi-style
-    align_estimator_timing(system, "jacobi" if algorithm == "adaptive" else algorithm, step)
-    iterate = bool(getattr(args, "iterate_loops", False) or system.metadata.get("iterate_loops", False))
-    if algorithm == "adaptive":  # error-controlled step (heactv.system.adaptive)
-        from .adaptive import AdaptiveMaster
-        if args.tolerance is None:
-            raise UsageError("--algorithm adaptive needs --tolerance TOL")
-        return AdaptiveMaster(system, tolerance=args.tolerance, h0=step,
-                              h_min=args.h_min if args.h_min is not None else min(step, 2e-4),
-                              h_max=args.h_max if args.h_max is not None else max(step, 0.1),
-                              stop_time=stop, out=out, record=record,
-                              stop_condition=system.metadata.get("stop_condition"),
-                              iterate_loops=iterate,
-                              progress=_Progress() if progress else None)
-    m = Master(system, step=step, stop_time=stop, algorithm=algorithm, out=out,
-               record=record, stop_condition=system.metadata.get("stop_condition"),
-               iterate_loops=iterate, progress=_Progress() if progress else None)
-    return m
+    """The master for ``system`` under its experiment with the command line's changes."""
+    from .engine.run import RunOptions, make_master
+    experiment = system.experiment.replace(**_experiment_overrides(args))
+    isolate = getattr(args, "isolate", None)
+    if isolate not in (None, "all"):
+        for name in isolate:
+            system.component(name)   # an unknown name: one line naming it
+    if getattr(args, "step_timeout", None) is not None and isolate is None:
+        raise UsageError("--step-timeout bounds the FMI calls of isolated FMUs: give --isolate too")
+    options = RunOptions(out=out, record=record, progress=_Progress() if progress else None,
+                         fmi_log=getattr(args, "fmi_log", None), h_min=getattr(args, "h_min", None),
+                         h_max=getattr(args, "h_max", None), isolate=isolate,
+                         step_timeout=getattr(args, "step_timeout", None))
+    return make_master(system, experiment, options)
 
 
 def _execute(m) -> tuple[Any, str | None]:
@@ -293,7 +255,7 @@ def _execute(m) -> tuple[Any, str | None]:
 
 
 def _summary_of(res) -> dict[str, Any]:
-    from .default_system import summarize
+    from .vehicle.summary import summarize
     cols = {c: res.column(c) for c in res.columns} if res.memory is not None else {}
     s = summarize(cols, res.status, res.steps)
     s["wall_time_s"] = res.wall_time_s
@@ -301,7 +263,7 @@ def _summary_of(res) -> dict[str, Any]:
 
 
 def cmd_run(args) -> int:
-    system = _load_system(args.system)
+    system = _load_system(args.system, args)
     _apply_replaces(system, _parse_assignments(args.replace, "--replace"))
     _apply_sets(system, _parse_assignments(args.set, "--set"))
     out = Path(args.out)
@@ -334,8 +296,10 @@ def cmd_run(args) -> int:
 
 
 def cmd_export_ssp(args) -> int:
-    from .ssp import export_ssp
-    system = _load_system(args.system)
+    from .engine.ssp import export_ssp
+    system = _load_system(args.system, args)
+    system.experiment = system.experiment.replace(algorithm=args.algorithm, step=args.step).check(
+        system.source or system.name)
     _apply_sets(system, _parse_assignments(args.set, "--set"))
     p = export_ssp(system, Path(args.out), osp=args.osp)
     print(p)
@@ -344,99 +308,24 @@ def cmd_export_ssp(args) -> int:
     return EXIT_OK
 
 
-def fmu_env() -> dict[str, Any]:
-    """What a non-Python host needs to load our (pythonfmu) FMUs on this machine."""
-    import site
-    import sysconfig
-    libdir = sysconfig.get_config_var("LIBDIR") or ""
-    ldlib = sysconfig.get_config_var("LDLIBRARY") or ""
-    instsoname = sysconfig.get_config_var("INSTSONAME") or ldlib
-    lib = Path(libdir, instsoname)
-    if not lib.exists():
-        lib = Path(libdir, ldlib)
-    paths = []
-    for p in [*site.getsitepackages(), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]:
-        if p not in paths and Path(p).is_dir():
-            paths.append(p)
-    return {
-        "python_version": sys.version.split()[0],
-        "python_executable": sys.executable,
-        "libpython": str(lib),
-        "libpython_exists": lib.exists(),
-        "LD_PRELOAD": str(lib),
-        "PYTHONPATH": os.pathsep.join(paths),
-        "PYTHONHOME": sys.base_prefix,
-        "note": ("pythonfmu FMUs embed no interpreter: the host must preload libpython (else "
-                 "'undefined symbol: _Py_NoneStruct') and the embedded interpreter sees the base "
-                 "site-packages, not a venv's, unless PYTHONPATH names them (numpy, scipy needed)."),
-    }
-
-
 def cmd_fmu_env(args) -> int:
-    env = fmu_env()
+    """The environment a non-Python host needs for our FMUs (heactv.fmus.host_env): shell
+    lines for ``eval "$(heactv fmu-env)"``, or JSON."""
+    from ..fmus.host_env import host_environment, shell_lines
+    env = host_environment()
     if args.json:
         print(json.dumps(env, indent=2))
         return EXIT_OK
-    print(f"# Python {env['python_version']} ({env['python_executable']})")
-    if not env["libpython_exists"]:
-        print(f"# WARNING: {env['libpython']} not found: this Python may be built without a shared libpython")
-    print(f"export LD_PRELOAD={env['LD_PRELOAD']}")
-    print(f"export PYTHONPATH={env['PYTHONPATH']}")
-    print(f"# {env['note']}")
+    print(f"# heactv FMUs in a host without Python (Python {sys.version.split()[0]}, {sys.executable}); "
+          f"docs/fmus.md, \"Hosts\"")
+    for line in shell_lines(env):
+        print(line)
     return EXIT_OK
 
 
-PLOT_GROUPS: list[tuple[str, str, list[str]]] = [
-    ("speed", "m/s", ["vehicle.v", "controller.v_ref", "vehicle.v_track"]),
-    ("slip", "1", ["vehicle.slip", "controller.slip_ref"]),
-    ("sinkage", "m", ["vehicle.z"]),
-    ("cushion pressure", "Pa", ["plenum.p_cushion"]),
-    ("load ratio", "1", ["vehicle.load_ratio"]),
-    ("power", "W", ["electrical.P_track_electric", "plenum.P_fan_electric", "propeller.P_electric",
-                    "electrical.P_battery"]),
-    ("state of charge", "1", ["electrical.soc"]),
-]
-
-
-def plot_results(datasets: dict[str, dict[str, Any]], out_dir: Path, prefix: str = "") -> list[Path]:
-    """PNG plots (time, and distance when vehicle.x exists) of the groups whose columns exist.
-    ``datasets``: ``{label: {column: array}}`` (several labels overlay)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    out_dir.mkdir(parents=True, exist_ok=True)
-    first = next(iter(datasets.values()))
-    groups = [(t, u, [c for c in cols if c in first]) for t, u, cols in PLOT_GROUPS]
-    groups = [g for g in groups if g[2]]
-    if not groups:  # not the vehicle: plot up to 8 columns
-        cols = [c for c in first if c != "time"][:8]
-        groups = [(c, "", [c]) for c in cols]
-    written = []
-    axes_kinds = [("time", "time [s]")]
-    if "vehicle.x" in first:
-        axes_kinds.append(("vehicle.x", "distance [m]"))
-    for xkey, xlabel in axes_kinds:
-        fig, axs = plt.subplots(len(groups), 1, figsize=(9, 2.2 * len(groups)), sharex=True, squeeze=False)
-        for ax, (title, unit, cols) in zip(axs[:, 0], groups):
-            for label, data in datasets.items():
-                for c in cols:
-                    if c in data and xkey in data:
-                        name = c if len(datasets) == 1 else f"{c} ({label})"
-                        ax.plot(data[xkey], data[c], label=name, lw=1)
-            ax.set_ylabel(f"{title} [{unit}]" if unit else title)
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7, loc="best")
-        axs[-1, 0].set_xlabel(xlabel)
-        fig.tight_layout()
-        p = out_dir / f"{prefix}{'time' if xkey == 'time' else 'distance'}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        written.append(p)
-    return written
-
-
 def cmd_plot(args) -> int:
-    from .results import read_csv
+    from .engine.results import read_csv
+    from .vehicle.plots import plot_results
     p = Path(args.results)
     if not p.is_file():
         raise UsageError(f"results file not found: {p}")
@@ -450,38 +339,22 @@ def cmd_plot(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .results import read_csv
+    """The validation report of an FMU swap (:mod:`.studies.compare`, docs/compare.md), each
+    system run like ``heactv run`` does."""
+    from .studies.compare import DEFAULT_TOP, RunOutcome, swap_report
     reps = _parse_assignments(args.replace, "--replace")
     if not reps:
         raise UsageError("compare needs at least one --replace component=PATH.fmu")
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    base = _load_system(args.system)
-    swapped = _load_system(args.system)
-    _apply_replaces(swapped, reps)
-    summaries, datasets = {}, {}
-    code = EXIT_OK
-    for label, system in (("baseline", base), ("swapped", swapped)):
-        csv_path = out_dir / f"{label}.csv"
+    systems = {"baseline": _load_system(args.system, args), "swapped": _load_system(args.system, args)}
+    _apply_replaces(systems["swapped"], reps)
+
+    def run(system, csv_path: Path) -> RunOutcome:
         m = _run_system(system, args, csv_path, progress=sys.stderr.isatty())
         res, err = _execute(m)
-        summaries[label] = _summary_of(res)
-        if err:
-            print(f"heactv: {label} run failed: {err}", file=sys.stderr)
-            code = EXIT_FAILED
-        datasets[label] = read_csv(csv_path)
-    keys = list(summaries["baseline"])
-    print(f"{'quantity':<30} {'baseline':>14} {'swapped':>14} {'difference':>14}")
-    diff = {}
-    for k in keys:
-        a, b = summaries["baseline"].get(k), summaries["swapped"].get(k)
-        d = (b - a) if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) else None
-        diff[k] = d
-        print(f"{k:<30} {_fmt_val(a):>14} {_fmt_val(b):>14} {_fmt_val(d):>14}")
-    (out_dir / "compare.json").write_text(json.dumps({"summaries": summaries, "difference": diff}, indent=2))
-    for f in plot_results(datasets, out_dir, prefix="compare_"):
-        print(f)
-    return code
+        return RunOutcome(res, err, _summary_of(res), getattr(m, "interrupted_by", None))
+
+    return swap_report(systems, reps, Path(args.out), run, experiment_changes=_experiment_overrides(args),
+                       top=getattr(args, "top", DEFAULT_TOP))
 
 
 # ----------------------------------------------------------------------------------------
@@ -495,13 +368,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", help="output folder (default fmus/build/)")
 
     i = sub.add_parser("inspect", help="show an FMU's variables or an SSP system")
-    i.add_argument("file")
+    i.add_argument("file", help="an .fmu, or a system (.ssp archive, its folder, or .ssd)")
 
     def run_opts(r, with_out=True):
-        r.add_argument("--stop-time", type=float, dest="stop_time")
-        r.add_argument("--step", type=float)
+        r.add_argument("--stop-time", type=float, dest="stop_time",
+                       help="stop time [s] (default: the system's experiment)")
+        r.add_argument("--step", type=float, help="communication step [s] (default: the system's experiment)")
         r.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "adaptive"], default=None,
-                       help="default: the system's own (the default scenario: gauss-seidel), else jacobi")
+                       help="default: the system's own (the default scenario: gauss-seidel; an SSP "
+                            "without the heactv annotation: jacobi)")
+        r.add_argument("--output-sampling", choices=["consistent", "after-step"], default=None,
+                       dest="output_sampling",
+                       help="when outputs are read: consistent with the inputs just set (default), or "
+                            "right after doStep (libcosim's and ecos' semantics)")
+        r.add_argument("--fmi-log", nargs="*", metavar="CATEGORY", dest="fmi_log",
+                       help="switch on FMI debug logging with these categories (each FMU must declare "
+                            "them; none named: all it declares); default: only the status categories")
         r.add_argument("--iterate-loops", action="store_true", dest="iterate_loops",
                        help="iterate algebraic loops (fixed point on FMU state) instead of refusing them")
         r.add_argument("--tolerance", type=float, help="adaptive: rtol = atol of the step-doubling error test")
@@ -513,49 +395,44 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a system (default: the default scenario)")
     r.add_argument("system", nargs="?", help="SYSTEM.ssp (default: the default scenario)")
     run_opts(r)
-    r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE")
-    r.add_argument("--replace", action="append", metavar="COMPONENT=PATH.fmu")
-    r.add_argument("--summary-json", metavar="FILE|-")
-    r.add_argument("--record", nargs="+", metavar="VAR")
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                   help="a parameter or input start value (repeatable)")
+    r.add_argument("--replace", action="append", metavar="COMPONENT=PATH.fmu",
+                   help="swap a component's FMU for another with the same connected variables (repeatable)")
+    r.add_argument("--summary-json", metavar="FILE|-", help="write the run's summary as JSON (- for stdout)")
+    r.add_argument("--record", nargs="+", metavar="VAR", help="component.variable names to record (default: all outputs)")
+    r.add_argument("--quiet", action="store_true", help="no summary table, no progress bar")
 
     e = sub.add_parser("export-ssp", help="write the default system (or SYSTEM) as SSP 1.0")
-    e.add_argument("system", nargs="?")
-    e.add_argument("--out", default="heactv.ssp")
+    e.add_argument("system", nargs="?", help="SYSTEM.ssp (default: the default scenario)")
+    e.add_argument("--out", default="heactv.ssp", help="the .ssp to write (default heactv.ssp)")
     e.add_argument("--osp", action="store_true", help="also write OspSystemStructure.xml")
-    e.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE")
+    e.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                   help="a parameter value to export (repeatable)")
+    e.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "adaptive"], default=None,
+                   help="the exported experiment's algorithm (default: the system's own)")
+    e.add_argument("--step", type=float, help="the exported experiment's step [s] (default: the system's own)")
 
     f = sub.add_parser("fmu-env", help="environment a non-Python host needs for our FMUs")
-    f.add_argument("--json", action="store_true")
+    f.add_argument("--json", action="store_true", help="as JSON instead of shell lines")
 
     c = sub.add_parser("compare", help="baseline vs a swapped FMU")
     c.add_argument("system", nargs="?", help="SYSTEM.ssp or 'default'")
-    c.add_argument("--replace", action="append", metavar="COMPONENT=PATH.fmu")
+    c.add_argument("--replace", action="append", metavar="COMPONENT=PATH.fmu",
+                   help="the swap to validate (repeatable)")
     run_opts(c, with_out=False)
+    from .studies.compare import add_arguments as compare_arguments
+    compare_arguments(c)
     c.add_argument("--out", default="compare", help="output folder")
 
     pl = sub.add_parser("plot", help="plot a result CSV")
-    pl.add_argument("results")
+    pl.add_argument("results", help="a result CSV of heactv run")
     pl.add_argument("--out", help="output folder (default: beside the CSV)")
 
-    for module in _extension_modules():
+    from .studies import accuracy, bench, estimation, sweep, validation
+    for module in (estimation, validation, accuracy, sweep, bench):
         COMMANDS.update(module.register(sub))
     return p
-
-
-#: sub-command modules of heactv.system; each has ``register(subparsers) -> {name: func}``
-EXTENSIONS = ("estimation", "validation", "sweep", "bench")
-
-
-def _extension_modules():
-    import importlib
-    for name in EXTENSIONS:
-        full = f"heactv.system.{name}"
-        try:
-            yield importlib.import_module(full)
-        except ModuleNotFoundError as exc:
-            if exc.name != full:
-                raise  # a real missing dependency inside the module
 
 
 COMMANDS = {"build-fmus": cmd_build_fmus, "inspect": cmd_inspect, "run": cmd_run,
@@ -609,5 +486,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
+def console_main() -> None:  # pragma: no cover - the process exit itself
+    """The ``heactv`` console script: :func:`main`, then everything flushed and the process ended
+    with ``os._exit`` and the run's exit code.
+
+    Every file was written whole and closed by then.  ``os._exit`` skips the interpreter's
+    teardown, where pythonfmu 0.7.0 FMUs that import numpy/scipy can corrupt the heap
+    (libgfortran's exit handlers after pythonfmu's Python shutdown: ``corrupted double-linked
+    list``, exit 134 after complete results; docs/fmus.md, "Teardown").
+    """
+    code = main()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console_main()

@@ -25,7 +25,7 @@ def build_module_fmu(name: str):
     @pytest.fixture(scope="module")
     def fixture(tmp_path_factory) -> Path:
         # built by a child process, like heactv's own ensure_fmus (docs/reliability.md)
-        from heactv.system.default_system import build_in_subprocess
+        from heactv.fmus.build import build_in_subprocess
         d = tmp_path_factory.mktemp(f"{name}_fmu")
         build_in_subprocess([name], d)
         return d / f"{name}.fmu"
@@ -36,7 +36,7 @@ def build_module_fmus(*names: str):
     """A module-scoped fixture building several FMUs into one folder: {name: path}."""
     @pytest.fixture(scope="module")
     def fixture(tmp_path_factory) -> dict[str, Path]:
-        from heactv.system.default_system import build_in_subprocess
+        from heactv.fmus.build import build_in_subprocess
         d = tmp_path_factory.mktemp(f"{names[0]}_fmu")
         build_in_subprocess(list(names), d)
         return {name: d / f"{name}.fmu" for name in names}

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heactv.system import accuracy as A
+from heactv.system.studies import accuracy as A
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,7 +53,7 @@ def test_doc_table_is_the_generated_one():
 def test_adaptive_section_is_kept_and_replaced():
     """docs/accuracy.md holds the adaptive study between markers: `heactv accuracy` keeps the
     block, benchmarks/adaptive_study.py replaces (or appends) it."""
-    from heactv.system.accuracy import ADAPTIVE_BEGIN, ADAPTIVE_END, adaptive_block, replace_adaptive_block
+    from heactv.system.studies.accuracy import ADAPTIVE_BEGIN, ADAPTIVE_END, adaptive_block, replace_adaptive_block
     page = "# Co-simulation accuracy\n\nfixed-step study\n"
     assert adaptive_block(page) is None
     one = replace_adaptive_block(page, "## Error-controlled variable step\n\nfirst")

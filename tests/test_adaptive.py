@@ -1,4 +1,4 @@
-"""Error-controlled variable step (heactv.system.adaptive) on the coupled oscillators."""
+"""Error-controlled variable step (heactv.system.engine.adaptive) on the coupled oscillators."""
 from __future__ import annotations
 
 import warnings
@@ -6,9 +6,9 @@ import warnings
 import numpy as np
 import pytest
 
-from heactv.system.adaptive import AdaptiveMaster, run_adaptive
-from heactv.system.errors import SimulationError, UsageError
-from heactv.system.master import simulate
+from heactv.system.engine.adaptive import AdaptiveMaster, run_adaptive
+from heactv.system.engine.errors import SimulationError, UsageError
+from heactv.system.engine.master import simulate
 
 from oscillator.fixtures import exact, oscillator_system, test_fmus  # noqa: F401
 

@@ -8,7 +8,7 @@ import json
 
 
 def test_bench_quick_json_keys(tmp_path):
-    from heactv.system.bench import KEYS
+    from heactv.system.studies.bench import KEYS
     from heactv.system.cli import main
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 0

@@ -11,8 +11,8 @@ import time
 import pytest
 
 from heactv.system.cli import main
-from heactv.system.results import read_csv
-from heactv.system.ssp import export_ssp
+from heactv.system.engine.results import read_csv
+from heactv.system.engine.ssp import export_ssp
 
 from oscillator.fixtures import oscillator_system, test_fmus  # noqa: F401
 

@@ -7,8 +7,8 @@ import zipfile
 import pytest
 
 from heactv.system.cli import main
-from heactv.system.default_system import default_system
-from heactv.system.ssp import export_ssp
+from heactv.system.vehicle.scenario import default_system
+from heactv.system.engine.ssp import export_ssp
 
 from corpus.cases import CASES
 

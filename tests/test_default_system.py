@@ -6,9 +6,11 @@ import pytest
 
 from heactv.components.estimator import EstimatorParams
 from heactv.components.sensors import SensorParams
-from heactv.system.default_system import (ESTIMATED_CONTROLLER_CONNECTIONS, SCENARIO, default_system,
-                                          estimation_parameters, estimator_errors, run_default)
-from heactv.system.master import find_algebraic_loops
+from heactv.system.engine.graph import find_algebraic_loops
+from heactv.system.engine.run import run
+from heactv.system.vehicle.scenario import (ESTIMATED_CONTROLLER_CONNECTIONS, SCENARIO, default_system,
+                                            estimation_parameters)
+from heactv.system.vehicle.summary import estimator_errors, summarize
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +47,9 @@ def test_no_algebraic_loop(system):
 
 
 def test_short_run_tracks_speed():
-    res, summary = run_default(estimation=True, stop_time=3.0)
+    system = default_system(estimation=True)
+    res = run(system, system.experiment.replace(stop_time=3.0))
+    summary = summarize({c: res.column(c) for c in res.columns}, res.status, res.steps)
     assert res.status == "completed"
     t = res.column("time")
     cols = {c: np.asarray(res.column(c)) for c in ("vehicle.v", "estimator.v_hat", "estimator.v_std",
@@ -66,37 +70,29 @@ def test_short_run_tracks_speed():
 
 
 def test_build_runs_in_a_child_process_and_reports_its_failure(tmp_path):
-    """Stale FMUs are built by a child process; a failing build is one FMUFileError that
+    """Stale FMUs are built by a child process; a failing build is one BuildError that
     names the FMUs, the folder and the child's error."""
-    from heactv.system.default_system import build_in_subprocess, ensure_fmus
-    from heactv.system.errors import FMUFileError
+    from heactv.fmus.build import BuildError, build_in_subprocess, ensure_fmus
     paths = ensure_fmus(["propeller"], tmp_path)
     assert paths["propeller"].is_file() and paths["propeller"].parent == tmp_path
-    with pytest.raises(FMUFileError, match=r"building the FMUs no_such_shim into .* failed \(exit 1\): .*"):
+    with pytest.raises(BuildError, match=r"building the FMUs no_such_shim into .* failed \(exit 1\): .*"):
         build_in_subprocess(["no_such_shim"], tmp_path)
 
 
 def test_estimator_timing_follows_the_algorithm(system):
-    """heactv run / run_default / sweeps give the estimator the input_delay of the algorithm
-    they run; a value the user set is kept."""
-    from heactv.system.default_system import align_estimator_timing
-    s = system.copy()
-    assert s.components["estimator"].parameters["input_delay"] == 0.0
-    align_estimator_timing(s, "jacobi", 0.005)
-    assert s.components["estimator"].parameters["input_delay"] == 0.005
-    align_estimator_timing(s, "gauss-seidel")
-    assert s.components["estimator"].parameters["input_delay"] == 0.0
-    s.set("estimator.input_delay", 0.02)  # the user's value
-    align_estimator_timing(s, "jacobi")
-    assert s.components["estimator"].parameters["input_delay"] == 0.02
-    # the flow balance's fan_cmd_lag the same way: 1 under Gauss-Seidel, 2 under Jacobi, the user's kept
-    est = s.components["estimator"].parameters
-    assert est["sinkage_model"] == 3 and est["fan_cmd_lag"] == 2
-    align_estimator_timing(s, "gauss-seidel")
-    assert est["fan_cmd_lag"] == 1
-    s.set("estimator.fan_cmd_lag", 2)
-    align_estimator_timing(s, "gauss-seidel")
-    assert est["fan_cmd_lag"] == 2
-    plain = default_system(estimation=False)
-    align_estimator_timing(plain, "jacobi")  # no estimator: nothing to do
+    """The default system built for an algorithm and step gives the estimator that algorithm's
+    input_delay and fan_cmd_lag (the rule of heactv.system.vehicle.timing, applied once, where the
+    system is built); a value the user sets afterwards is kept."""
+    est = system.components["estimator"].parameters
+    assert system.experiment.algorithm == "gauss-seidel"
+    assert est["input_delay"] == 0.0 and est["sinkage_model"] == 3 and est["fan_cmd_lag"] == 1
+    j = default_system(algorithm="jacobi", step=0.005)
+    assert j.experiment.algorithm == "jacobi" and j.experiment.step == 0.005
+    assert j.components["estimator"].parameters["input_delay"] == 0.005
+    assert j.components["estimator"].parameters["fan_cmd_lag"] == 2
+    a = default_system(algorithm="adaptive")   # exchanges Jacobi-style
+    assert a.components["estimator"].parameters["input_delay"] == SCENARIO["step_s"]
+    j.set("estimator.input_delay", 0.02)  # the user's value
+    assert j.components["estimator"].parameters["input_delay"] == 0.02
+    plain = default_system(estimation=False, algorithm="jacobi")  # no estimator: nothing to do
     assert "estimator" not in plain.components

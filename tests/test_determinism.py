@@ -8,7 +8,7 @@ from oscillator.fixtures import oscillator_system, test_fmus  # noqa: F401
 
 
 def _run(fmus):
-    from heactv.system.master import simulate
+    from heactv.system.engine.master import simulate
     import sys
     sys.path.insert(0, __import__("os").path.dirname(__file__))
     from oscillator.fixtures import oscillator_system as osc

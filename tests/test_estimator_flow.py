@@ -335,7 +335,7 @@ def test_plant_copies_follow_the_plant():
     # range (_plant_copy), and the default system fills them from the plant it builds (H0 = 0.05 m there)
     from heactv.components.estimator import plant_copies
     from heactv.components.terrain import TerrainParams
-    from heactv.system.default_system import load_balance_parameters
+    from heactv.system.vehicle.scenario import load_balance_parameters
     ep = EstimatorParams()
     lb = load_balance_parameters()
     copies = plant_copies()
@@ -373,8 +373,9 @@ def test_fan_model_in_the_default_system(algorithm):
     # newest pressure sample: the same row under Gauss-Seidel, two rows earlier under Jacobi).  Under
     # Gauss-Seidel the command arrives before the master refreshes the controller with the new z_hat, so
     # the model is off by the controller's feedthrough (docs/estimation.md, "Sinkage model 3")
-    from heactv.system.default_system import SCENARIO, run_default
-    res, _ = run_default(scenario={**SCENARIO, "distance_m": 4.0}, algorithm=algorithm, progress=None)
+    from heactv.system.engine.run import run
+    from heactv.system.vehicle.scenario import SCENARIO, default_system
+    res = run(default_system(scenario={**SCENARIO, "distance_m": 4.0}, algorithm=algorithm))
     assert res.status in ("completed", "stopped"), res.reason
     t = np.asarray(res.column("time"))
     model = np.asarray(res.column("estimator.fan_speed_model"))

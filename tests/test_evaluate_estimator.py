@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import chi2
 
 from heactv.system.cli import main
-from heactv.system.estimation import (FLOW_KEYS, IMM_KEYS, P_STAY_MANOEUVRE_GRID, P_STAY_MANOEUVRE_GRID_P, P_STAY_QUIET_GRID,
+from heactv.system.studies.estimation import (FLOW_KEYS, IMM_KEYS, P_STAY_MANOEUVRE_GRID, P_STAY_MANOEUVRE_GRID_P, P_STAY_QUIET_GRID,
                                       P_STAY_QUIET_GRID_P, Q_SLIP_GRID, Q_Z_GRID, Q_Z_MANOEUVRE_GRID,
                                       Q_Z_MANOEUVRE_GRID_P, Q_Z_QUIET_GRID, Q_Z_QUIET_GRID_P, SIGMA_FLOW_GRID,
                                       TAU_FLOW_BIAS_GRID, TUNING_SEEDS, make_params,
@@ -68,7 +68,7 @@ def test_band_formula():
 
 
 def test_tuning_seeds_refused():
-    from heactv.system.errors import HeactvError
+    from heactv.system.engine.errors import HeactvError
     with pytest.raises(HeactvError):
         make_params(3, seed_base=TUNING_SEEDS[0] - 1)
 
@@ -106,8 +106,8 @@ def test_tuning_candidates_vary_one_block_each():
 
 def test_replay_scores_reproduce_the_evaluation():
     # the tuning's score of the default candidate on a run's record = that run's evaluation numbers
-    from heactv.system.default_system import SCENARIO, estimation_parameters
-    from heactv.system.estimation import _input_lead
+    from heactv.system.vehicle.scenario import SCENARIO, estimation_parameters
+    from heactv.system.studies.estimation import _input_lead
     r = run_one({"seed": 3, "distance_m": 8.0, "keep_columns": True})
     base = estimation_parameters(SCENARIO, {"r_sprocket": 0.1})["estimator"]
     cand = {**base, "_grid": "imm", "_key": "default"}

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from heactv.system.default_system import default_system
-from heactv.system.master import Master
+from heactv.system.vehicle.scenario import default_system
+from heactv.system.engine.master import Master
 
 
 class _PerVariableMaster(Master):

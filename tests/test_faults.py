@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heactv.system.description import System
-from heactv.system.ssp import export_ssp
+from heactv.system.engine.description import Experiment, System
+from heactv.system.engine.ssp import export_ssp
 
 from faulty.build import build_faulty_fmus
 
@@ -32,7 +32,7 @@ def fmus(tmp_path_factory):
 
 
 def _system(fmu, stop, step=0.1) -> System:
-    s = System("faulty", stop_time=stop, step=step)
+    s = System("faulty", experiment=Experiment(stop_time=stop, step=step))
     s.add("f1", fmu)
     s.add("f2", fmu)
     s.connect("f1.y", "f2.u")

@@ -18,7 +18,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 
 from heactv.fmus.build import carried_hash
-from heactv.system.default_system import build_in_subprocess
+from heactv.fmus.build import build_in_subprocess
 import heactv.components as components_pkg
 
 from _fmi import free, open_slave

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heactv.system.master import simulate
-from heactv.system.ssp import export_ssp
+from heactv.system.engine.master import simulate
+from heactv.system.engine.ssp import export_ssp
 
 from oscillator.fixtures import oscillator_system, test_fmus  # noqa: F401
 
@@ -42,7 +42,7 @@ def compare(system, step, n, tmp_path, outputs, inputs=()):
     ssp = export_ssp(system, tmp_path / f"{system.name}.ssp")
     names = list(outputs) + list(inputs)
     lc = run_libcosim(ssp, step, n, names, tmp_path)
-    ours = simulate(system, step=step, stop_time=system.start_time + n * step,
+    ours = simulate(system, step=step, stop_time=system.experiment.start_time + n * step,
                     output_sampling="after-step", record=names)
     diffs = {}
     for j, name in enumerate(names):
@@ -68,8 +68,8 @@ def test_oscillators_match_libcosim(test_fmus, tmp_path):
 def test_vehicle_matches_libcosim(tmp_path):
     """The default vehicle system (1 s at 10 ms) in libcosim and in our plain Jacobi."""
     import warnings
-    from heactv.system.default_system import default_system
-    from heactv.system.fmu import load_fmu
+    from heactv.system.vehicle.scenario import default_system
+    from heactv.system.engine.fmu import load_fmu
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         s = default_system()

@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from heactv.system.errors import SimulationError, SystemDescriptionError, UsageError
-from heactv.system.master import Master, StopCondition, check_system, find_algebraic_loops, \
-    gauss_seidel_order, simulate
-from heactv.system.results import read_csv
+from heactv.system.engine.errors import SimulationError, SystemDescriptionError, UsageError
+from heactv.system.engine.checks import check_system
+from heactv.system.engine.graph import find_algebraic_loops, gauss_seidel_order
+from heactv.system.engine.master import Master, StopCondition, simulate
+from heactv.system.engine.results import read_csv
 
 from oscillator.fixtures import P, exact, gain_loop_system, oscillator_system, test_fmus  # noqa: F401
 
@@ -139,9 +140,9 @@ _CHILD = r"""
 import json, sys
 sys.path.insert(0, {tests!r})
 from oscillator.fixtures import oscillator_system
-from heactv.system.master import Master
-from heactv.system.errors import SimulationError
-from heactv.system.results import read_csv
+from heactv.system.engine.master import Master
+from heactv.system.engine.errors import SimulationError
+from heactv.system.engine.results import read_csv
 fmus = {fmus!r}
 s = oscillator_system(fmus, stop=2.0, **{extra!r})
 for k, v in {params!r}.items():
@@ -240,7 +241,7 @@ def test_bad_usage(test_fmus):
 
 
 def test_state_serialize_roundtrip(test_fmus):
-    from heactv.system.fmu import Instance, load_fmu
+    from heactv.system.engine.fmu import Instance, load_fmu
     fmu = load_fmu(test_fmus["mass"])
     inst = Instance(fmu, "solo")
     try:
@@ -268,13 +269,14 @@ def test_state_serialize_roundtrip(test_fmus):
 def test_default_system_short_run(tmp_path):
     """The default vehicle system runs (2 s) with its loops iterated; summary from the columns."""
     import warnings
-    from heactv.system.default_system import SUMMARY, default_system, summarize
+    from heactv.system.vehicle.scenario import default_system
+    from heactv.system.vehicle.summary import SUMMARY, summarize
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         s = default_system(estimation=False)
     assert set(s.components) == {"vehicle", "terrain", "plenum", "propeller", "electrical", "controller"}
     assert s.components["terrain"].parameters["patch1.k_p"] == 59650.0 / 2
-    assert s.metadata["stop_condition"] == "vehicle.x >= 50"
+    assert s.experiment.stop_condition == "vehicle.x >= 50"
     res = simulate(s, step=0.01, stop_time=2.0, iterate_loops=True, out=tmp_path / "v.csv")
     assert res.status == "completed" and res.steps == 200
     summ = summarize({c: res.column(c) for c in res.columns}, res.status, res.steps)

@@ -1,4 +1,4 @@
-"""The monolithic reference (heactv.system.monolithic) against closed forms and the co-simulation.
+"""The monolithic reference (heactv.system.studies.monolithic) against closed forms and the co-simulation.
 
 1. Two coupled oscillators (test-only components, no FMI) against the matrix-exponential
    solution, with a chain of direct-feedthrough outputs that a component-level order cannot
@@ -18,9 +18,9 @@ from scipy.linalg import expm
 
 from heactv.components._params import Parameters, param
 from heactv.components._subsystem import Signal, Subsystem
-from heactv.system.description import Component, System
-from heactv.system.errors import SystemDescriptionError
-from heactv.system.monolithic import MonolithicSystem
+from heactv.system.engine.description import Component, Experiment, System
+from heactv.system.engine.errors import SystemDescriptionError
+from heactv.system.studies.monolithic import MonolithicSystem
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class Osc(Subsystem):
 
 def osc_system() -> System:
     """m1 <-> m2 coupled through F_c; m1 also forwards its F_in to a chain (feedthrough of depth 2)."""
-    s = System("osc", stop_time=1.0)
+    s = System("osc", experiment=Experiment(stop_time=1.0))
     s.components["m1"] = Component("m1", Path("osc.fmu"), dict(m=1.0, k=1.0, kc=0.8, x0=1.0))
     s.components["m2"] = Component("m2", Path("osc.fmu"), dict(m=2.0, k=1.5, kc=0.8, x0=-0.5))
     s.connect("m1.x", "m2.x_other")
@@ -91,7 +91,7 @@ def test_oscillators_match_the_closed_form():
 
 
 def test_algebraic_loop_is_refused():
-    s2 = System("loop", stop_time=1.0)
+    s2 = System("loop", experiment=Experiment(stop_time=1.0))
     s2.components["a"] = Component("a", Path("osc.fmu"), {})
     s2.components["b"] = Component("b", Path("osc.fmu"), {})
     s2.connect("a.F_echo", "b.F_in")
@@ -142,7 +142,7 @@ class Echo(Subsystem):
 
 def test_hold_state_at_its_continuous_limit():
     """With y_held := y = k x the reference is x' = -a k x: x = exp(-a k t)."""
-    s = System("hold", stop_time=1.0)
+    s = System("hold", experiment=Experiment(stop_time=1.0))
     s.components["h"] = Component("h", Path("h.fmu"), dict(a=1.5))
     s.components["e"] = Component("e", Path("e.fmu"), dict(k=2.0))
     s.connect("h.x", "e.x_in")
@@ -162,7 +162,8 @@ def test_default_system_cosimulation_converges_to_the_reference():
     part), and the 0.5 ms speed error below 1e-3 m/s (the fast study gives ~5e-4 m/s
     at 2 ms over 1 s, i.e. ~1e-4 here).
     """
-    from heactv.system.accuracy import cosimulate, errors, plain_system, reference
+    from heactv.system.studies.accuracy import cosimulate, errors, reference
+    from heactv.system.vehicle.scenario import plain_system
     system = plain_system()
     stop = 0.4
     grid = 0.002 * np.arange(int(round(stop / 0.002)) + 1)

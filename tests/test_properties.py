@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from heactv.components._params import Parameters
 from heactv.components.errors import HeactvError
 from heactv.components.terrain import gross_traction, sinkage
-from heactv.system.ssp import read_ssp
+from heactv.system.engine.ssp import read_ssp
 
 SETTINGS = dict(derandomize=True, max_examples=60, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -7,7 +7,7 @@ import sys
 
 import psutil
 
-from heactv.system.fmu import Instance, load_fmu
+from heactv.system.engine.fmu import Instance, load_fmu
 
 from oscillator.fixtures import test_fmus  # noqa: F401
 
@@ -17,7 +17,7 @@ def test_instantiate_free_cycles_bounded(test_fmus):
     proc = psutil.Process()
 
     def cycle():
-        inst = Instance(fmu, "g", debug_logging=False)
+        inst = Instance(fmu, "g")
         inst.setup_experiment(0.0, 1.0)
         inst.enter_initialization_mode()
         inst.exit_initialization_mode()

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from heactv.system.errors import SystemDescriptionError
-from heactv.system.master import simulate
-from heactv.system.ssp import NS, SSD_NAME, export_ssp, read_ssp
+from heactv.system.engine.errors import SystemDescriptionError
+from heactv.system.engine.master import simulate
+from heactv.system.engine.ssp import NS, SSD_NAME, export_ssp, read_ssp
 
 from oscillator.fixtures import oscillator_system, test_fmus  # noqa: F401
 
@@ -17,7 +17,7 @@ from oscillator.fixtures import oscillator_system, test_fmus  # noqa: F401
 @pytest.fixture
 def ssp(test_fmus, tmp_path):
     s = oscillator_system(test_fmus, stop=1.0, step=0.01)
-    s.metadata["stop_condition"] = "m1.x <= 0.5"
+    s.experiment.stop_condition = "m1.x <= 0.5"
     return export_ssp(s, tmp_path / "osc.ssp")
 
 
@@ -36,8 +36,8 @@ def test_roundtrip(ssp, test_fmus):
     assert list(s.components) == ["m1", "m2"]
     assert s.components["m1"].parameters == {"m": 1.0, "k": 1.0, "kc": 0.8, "x0": 1.0}
     assert [str(c) for c in s.connections] == ["m1.x -> m2.x_other", "m2.x -> m1.x_other"]
-    assert (s.start_time, s.stop_time, s.step) == (0.0, 1.0, 0.01)
-    assert s.metadata["stop_condition"] == "m1.x <= 0.5"
+    assert (s.experiment.start_time, s.experiment.stop_time, s.experiment.step) == (0.0, 1.0, 0.01)
+    assert s.experiment.stop_condition == "m1.x <= 0.5"
     a = simulate(s, step=0.01)
     b = simulate(oscillator_system(test_fmus, stop=1.0), step=0.01)
     assert np.array_equal(a.column("m2.x"), b.column("m2.x"))

@@ -1,4 +1,4 @@
-"""Parameter sweeps (heactv.system.sweep): cluster == serial, failures reported, SPEC checks."""
+"""Parameter sweeps (heactv.system.studies.sweep): cluster == serial, failures reported, SPEC checks."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
 from heactv.components.errors import HeactvError
-from heactv.system.sweep import TaskFailure, expand, parse_spec, run_sweep, run_tasks, write_table
+from heactv.system.studies.sweep import TaskFailure, expand, parse_spec, run_sweep, run_tasks, write_table
 
 #: per-run bookkeeping that legitimately differs between the serial and the cluster run
 VOLATILE = ("wall_time_s", "worker_pid", "worker_fmu_extractions")
@@ -61,7 +61,7 @@ def test_failed_run_reported_with_its_parameters(sweeps):
 
 
 def test_fmus_extracted_once_per_worker(sweeps):
-    from heactv.system.sweep import build_tasks
+    from heactv.system.studies.sweep import build_tasks
     spec, _, cluster = sweeps
     system, _ = build_tasks(spec)
     n_files = len({str(c.fmu) for c in system.components.values()})

@@ -15,7 +15,7 @@ import pytest
 
 from heactv.components import terrain as ter
 from heactv.components.plenum import PlenumParams
-from heactv.system import validation as V
+from heactv.system.studies import validation as V
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "validation.md"

@@ -11,7 +11,7 @@ HERE = Path(__file__).resolve().parent
 def build_test_fmus(out_dir: str | Path) -> dict[str, Path]:
     """Built in a child process (docs/reliability.md: building and running in one process)."""
     from heactv.fmus.build import COMPONENTS
-    from heactv.system.default_system import build_in_subprocess
+    from heactv.fmus.build import build_in_subprocess
     out = Path(out_dir)
     names = ("mass", "gain")
     with tempfile.TemporaryDirectory(prefix="heactv_osc_") as tmp:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from heactv.system.description import System
+from heactv.system.engine.description import Experiment, System
 
 from .build import build_test_fmus
 
@@ -17,7 +17,7 @@ def test_fmus(tmp_path_factory):
 
 
 def oscillator_system(fmus, stop=2.0, step=None, **m1_extra) -> System:
-    s = System("oscillators", stop_time=stop, step=step)
+    s = System("oscillators", experiment=Experiment(stop_time=stop, step=step))
     s.add("m1", fmus["mass"], dict(m=P["m1"], k=P["k1"], kc=P["kc"], x0=P["x10"], **m1_extra))
     s.add("m2", fmus["mass"], dict(m=P["m2"], k=P["k2"], kc=P["kc"], x0=P["x20"]))
     s.connect("m1.x", "m2.x_other")
@@ -31,7 +31,7 @@ def exact(times):
 
 
 def gain_loop_system(fmus, k1=0.5, b1=1.0, k2=-0.8, b2=2.0, stop=0.1) -> System:
-    s = System("gain_loop", stop_time=stop)
+    s = System("gain_loop", experiment=Experiment(stop_time=stop))
     s.add("g1", fmus["gain"], dict(k=k1, b=b1))
     s.add("g2", fmus["gain"], dict(k=k2, b=b2))
     s.connect("g1.y", "g2.u")

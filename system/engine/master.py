@@ -23,21 +23,23 @@ import logging
 import math
 import operator
 import re
+import sys
 import time as _time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
-from .description import Connection, System, split_name
-from .errors import FMUFileError, ParameterValueError, SimulationError, SystemDescriptionError, UsageError
-from .fmu import STATUS_NAMES, FMUFile, Instance, load_fmu
+from .checks import check_system, convert_value
+from .description import MAX_STEPS, System, split_name
+from .errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
+from .fmu import STATUS_NAMES, Instance, load_system_fmus
+from .graph import gauss_seidel_order, port_graph, topo_sccs
 from .results import CsvObserver, MemoryObserver, RunResult
 
-__all__ = ["Master", "simulate", "check_system", "find_algebraic_loops", "gauss_seidel_order",
-           "StopCondition", "load_system_fmus"]
+__all__ = ["Master", "simulate", "StopCondition"]
 
-log = logging.getLogger("heactv.system.master")
+log = logging.getLogger("heactv.system.engine.master")
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 
@@ -76,284 +78,6 @@ class StopCondition:
 
 
 # ----------------------------------------------------------------------------------------
-# graph helpers
-# ----------------------------------------------------------------------------------------
-def _tarjan(nodes: Sequence[Any], succ: dict[Any, list[Any]]) -> list[list[Any]]:
-    """Strongly connected components, deterministic (iterative Tarjan).
-
-    Returned in reverse topological order (sinks first), as Tarjan produces them.
-    """
-    index: dict[Any, int] = {}
-    low: dict[Any, int] = {}
-    on: set[Any] = set()
-    stack: list[Any] = []
-    out: list[list[Any]] = []
-    counter = 0
-    for root in nodes:
-        if root in index:
-            continue
-        work = [(root, iter(succ.get(root, ())))]
-        index[root] = low[root] = counter
-        counter += 1
-        stack.append(root)
-        on.add(root)
-        while work:
-            v, it = work[-1]
-            advanced = False
-            for w in it:
-                if w not in index:
-                    index[w] = low[w] = counter
-                    counter += 1
-                    stack.append(w)
-                    on.add(w)
-                    work.append((w, iter(succ.get(w, ()))))
-                    advanced = True
-                    break
-                if w in on:
-                    low[v] = min(low[v], index[w])
-            if advanced:
-                continue
-            work.pop()
-            if work:
-                low[work[-1][0]] = min(low[work[-1][0]], low[v])
-            if low[v] == index[v]:
-                scc = []
-                while True:
-                    w = stack.pop()
-                    on.discard(w)
-                    scc.append(w)
-                    if w == v:
-                        break
-                out.append(scc)
-    return out
-
-
-def _topo_sccs(nodes: Sequence[Any], succ: dict[Any, list[Any]]) -> list[list[Any]]:
-    """SCCs in topological order; ties broken by the position in ``nodes``."""
-    pos = {n: i for i, n in enumerate(nodes)}
-    sccs = _tarjan(nodes, succ)
-    comp_of = {n: i for i, s in enumerate(sccs) for n in s}
-    indeg = [0] * len(sccs)
-    csucc: list[set[int]] = [set() for _ in sccs]
-    for v in nodes:
-        for w in succ.get(v, ()):
-            a, b = comp_of[v], comp_of[w]
-            if a != b and b not in csucc[a]:
-                csucc[a].add(b)
-                indeg[b] += 1
-    import heapq
-    key = [min(pos[n] for n in s) for s in sccs]
-    ready = [(key[i], i) for i in range(len(sccs)) if indeg[i] == 0]
-    heapq.heapify(ready)
-    order = []
-    while ready:
-        _, i = heapq.heappop(ready)
-        order.append(sorted(sccs[i], key=pos.__getitem__))
-        for j in sorted(csucc[i]):
-            indeg[j] -= 1
-            if indeg[j] == 0:
-                heapq.heappush(ready, (key[j], j))
-    return order
-
-
-def _cycle_in(scc: list[Any], succ: dict[Any, list[Any]]) -> list[Any]:
-    """One cycle through the first node of a strongly connected component."""
-    members = set(scc)
-    start = scc[0]
-    # BFS from start back to start inside the SCC
-    prev: dict[Any, Any] = {}
-    frontier = [start]
-    seen = {start}
-    while frontier:
-        nxt = []
-        for v in frontier:
-            for w in succ.get(v, ()):
-                if w not in members:
-                    continue
-                if w == start:
-                    path = [v]
-                    while path[-1] != start:
-                        path.append(prev[path[-1]])
-                    return list(reversed(path))
-                if w not in seen:
-                    seen.add(w)
-                    prev[w] = v
-                    nxt.append(w)
-        frontier = nxt
-    return [start]
-
-
-def load_system_fmus(system: System) -> dict[str, FMUFile]:
-    """Load (extract once, parse) every component's FMU."""
-    out = {}
-    for name, comp in system.components.items():
-        try:
-            out[name] = load_fmu(comp.fmu)
-        except FMUFileError as exc:
-            raise FMUFileError(f"component {name!r}: {exc}") from None
-    return out
-
-
-def _port_graph(system: System, fmus: dict[str, FMUFile]):
-    """Nodes ``(comp, var)`` for outputs and inputs; edges output->input (connections)
-    and input->output (direct feedthrough)."""
-    nodes: list[tuple[str, str]] = []
-    succ: dict[tuple[str, str], list[tuple[str, str]]] = {}
-    for cname, fmu in fmus.items():
-        for v in fmu.variables.values():
-            if v.causality in ("input", "output"):
-                nodes.append((cname, v.name))
-        for out in fmu.outputs:
-            for u in fmu.feedthrough_inputs(out.name):
-                succ.setdefault((cname, u), []).append((cname, out.name))
-    for c in system.connections:
-        succ.setdefault((c.src_component, c.src_variable), []).append((c.dst_component, c.dst_variable))
-    return nodes, succ
-
-
-def find_algebraic_loops(system: System, fmus: dict[str, FMUFile] | None = None) -> list[list[str]]:
-    """Cycles of direct feedthrough: each as ``["a.y", "b.u", "b.y", "a.u"]`` (one cycle per
-    strongly connected component of the port graph)."""
-    fmus = fmus if fmus is not None else load_system_fmus(system)
-    nodes, succ = _port_graph(system, fmus)
-    loops = []
-    for scc in _topo_sccs(nodes, succ):
-        if len(scc) > 1 or scc[0] in succ.get(scc[0], ()):
-            loops.append([f"{c}.{v}" for c, v in _cycle_in(scc, succ)])
-    return loops
-
-
-def loop_text(loop: list[str]) -> str:
-    return " -> ".join(loop + [loop[0]])
-
-
-def gauss_seidel_order(system: System) -> list[str]:
-    """Component order for Gauss-Seidel: topological order of the component graph
-    (edge a -> b for each connection a.* -> b.*).  A cycle (mutually coupled components)
-    is broken deterministically: the components of a strongly connected group are
-    stepped in the order they are declared in the system, and groups/components that are
-    otherwise unordered keep declaration order too."""
-    names = list(system.components)
-    succ: dict[str, list[str]] = {}
-    for c in system.connections:
-        if c.src_component != c.dst_component:
-            lst = succ.setdefault(c.src_component, [])
-            if c.dst_component not in lst:
-                lst.append(c.dst_component)
-    return [n for scc in _topo_sccs(names, succ) for n in scc]
-
-
-def _convert(value: Any, var_type: str, where: str) -> Any:
-    try:
-        if var_type == "Real":
-            if isinstance(value, str):
-                value = value.strip()
-            v = float(value)
-            return v
-        if var_type in ("Integer", "Enumeration"):
-            if isinstance(value, str):
-                value = value.strip()
-                f = float(value)
-            else:
-                f = float(value)
-            if f != int(f):
-                raise ValueError
-            return int(f)
-        if var_type == "Boolean":
-            if isinstance(value, str):
-                s = value.strip().lower()
-                if s in ("1", "true", "yes", "on"):
-                    return True
-                if s in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError
-            if value in (0, 1, True, False):
-                return bool(value)
-            raise ValueError
-        return str(value)
-    except (TypeError, ValueError):
-        raise SystemDescriptionError(f"{where}: value {value!r} is not a valid {var_type}") from None
-
-
-def check_system(system: System, fmus: dict[str, FMUFile] | None = None, *,
-                 iterate_loops: bool = False, warn: bool = True) -> list[str]:
-    """Check the system before running; returns the warnings (also issued with ``warnings``).
-
-    Raises
-    ------
-    SystemDescriptionError
-        Unknown component/variable in a connection or parameter, wrong causality, type or
-        unit of a connection, more than one source for an input, an algebraic loop
-        (unless ``iterate_loops``), a value that does not convert to its variable's type.
-    """
-    fmus = fmus if fmus is not None else load_system_fmus(system)
-    src = system.source or system.name
-    msgs: list[str] = []
-    sources: dict[tuple[str, str], Connection] = {}
-    for c in system.connections:
-        for comp in (c.src_component, c.dst_component):
-            if comp not in fmus:
-                raise SystemDescriptionError(f"{src}: connection {c}: unknown component {comp!r}")
-        sv = fmus[c.src_component].variables.get(c.src_variable)
-        dv = fmus[c.dst_component].variables.get(c.dst_variable)
-        if sv is None:
-            raise SystemDescriptionError(f"{src}: connection {c}: component {c.src_component!r} "
-                                         f"has no variable {c.src_variable!r}")
-        if dv is None:
-            raise SystemDescriptionError(f"{src}: connection {c}: component {c.dst_component!r} "
-                                         f"has no variable {c.dst_variable!r}")
-        if sv.causality != "output":
-            raise SystemDescriptionError(f"{src}: connection {c}: source {c.src} has causality "
-                                         f"{sv.causality!r}, must be 'output'")
-        if dv.causality != "input":
-            raise SystemDescriptionError(f"{src}: connection {c}: target {c.dst} has causality "
-                                         f"{dv.causality!r}, must be 'input'")
-        if sv.type != dv.type:
-            raise SystemDescriptionError(f"{src}: connection {c}: type mismatch {sv.type} -> {dv.type}")
-        if sv.unit and dv.unit and sv.unit != dv.unit:
-            raise SystemDescriptionError(f"{src}: connection {c}: unit mismatch {sv.unit!r} -> {dv.unit!r}")
-        key = (c.dst_component, c.dst_variable)
-        if key in sources:
-            raise SystemDescriptionError(f"{src}: input {c.dst} has two sources: "
-                                         f"{sources[key].src} and {c.src}")
-        sources[key] = c
-    for cname, comp in system.components.items():
-        fmu = fmus[cname]
-        if not isinstance(comp.rate, int) or comp.rate < 1:
-            raise SystemDescriptionError(f"{src}: component {cname!r}: rate {comp.rate!r} must be a "
-                                         f"whole number >= 1")
-        for pname, value in comp.parameters.items():
-            v = fmu.variables.get(pname)
-            if v is None:
-                raise SystemDescriptionError(f"{src}: component {cname!r} has no parameter {pname!r}")
-            if v.causality not in ("parameter", "input", "calculatedParameter", "local") \
-                    or v.causality == "calculatedParameter":
-                raise SystemDescriptionError(f"{src}: {cname}.{pname} has causality {v.causality!r}, "
-                                             f"cannot be given a value")
-            _convert(value, v.type, f"{src}: {cname}.{pname}")
-        for sname, value in comp.start_values.items():
-            v = fmu.variables.get(sname)
-            if v is None:
-                raise SystemDescriptionError(f"{src}: component {cname!r} has no variable {sname!r}")
-            _convert(value, v.type, f"{src}: {cname}.{sname}")
-        for inp in fmu.inputs:
-            if (cname, inp.name) not in sources and inp.name not in comp.start_values \
-                    and inp.name not in comp.parameters:
-                msgs.append(f"input {cname}.{inp.name} is not connected and has no value "
-                            f"(uses its start value {inp.start!r})")
-    loops = find_algebraic_loops(system, fmus)
-    if loops and not iterate_loops:
-        raise SystemDescriptionError(f"{src}: algebraic loop of direct feedthrough: "
-                                     + "; ".join(loop_text(lp) for lp in loops)
-                                     + " (break it, or run with iterate_loops=True)")
-    if warn:
-        for m in msgs:
-            warnings.warn(m, stacklevel=3)
-            log.warning(m)
-    return msgs
-
-
-# ----------------------------------------------------------------------------------------
 # the master
 # ----------------------------------------------------------------------------------------
 class _Accessor:
@@ -381,13 +105,13 @@ class _Accessor:
 
 
 class Master:
-    """Run a :class:`~heactv.system.description.System`.
+    """Run a :class:`~heactv.system.engine.description.System`.
 
     Parameters
     ----------
     system : System
     step : float
-        Base communication step ``h`` [s] (default: ``system.step``).
+        Base communication step ``h`` [s] (default: ``system.experiment.step``).
     stop_time, start_time : float, optional
         Default: the system's experiment.
     algorithm : "jacobi" or "gauss-seidel"
@@ -417,12 +141,13 @@ class Master:
                  record: Sequence[str] | None = None, out: str | Path | None = None,
                  flush_every: int = 1, keep_in_memory: bool = True,
                  stop_condition: Any = None, progress: Callable[[float, float, float], None] | None = None,
-                 check_finite: bool = True, debug_logging: bool = True,
+                 check_finite: bool = True, fmi_log: Sequence[str] | None = None,
+                 isolate: Sequence[str] | str | None = None, step_timeout: float | None = None,
                  output_sampling: str = "consistent"):
         self.system = system
-        self.h = float(step if step is not None else (system.step if system.step else 0.0))
-        self.start = float(start_time if start_time is not None else system.start_time)
-        self.stop = float(stop_time if stop_time is not None else system.stop_time)
+        self.h = float(step if step is not None else (system.experiment.step if system.experiment.step else 0.0))
+        self.start = float(start_time if start_time is not None else system.experiment.start_time)
+        self.stop = float(stop_time if stop_time is not None else system.experiment.stop_time)
         if not (math.isfinite(self.h) and self.h > 0):
             raise UsageError(f"step size must be > 0, got {self.h!r}")
         if not (math.isfinite(self.stop) and self.stop > self.start):
@@ -442,6 +167,9 @@ class Master:
         if algorithm == "gauss-seidel" and any(m != 1 for m in self.rates.values()):
             raise UsageError("multi-rate stepping is implemented for the Jacobi algorithm only")
         n_steps = (self.stop - self.start) / self.h
+        if not (self.h >= sys.float_info.min and n_steps <= MAX_STEPS):
+            raise UsageError(f"step size {self.h!r} s makes {n_steps:.3g} steps over {self.stop - self.start!r} s "
+                             f"(at most {MAX_STEPS:.0e})")
         self.n_steps = int(round(n_steps))
         if abs(n_steps - self.n_steps) > 1e-9 * max(1.0, n_steps):
             raise UsageError(f"stop - start = {self.stop - self.start!r} s is not a whole multiple of "
@@ -462,12 +190,22 @@ class Master:
         self.stop_condition = stop_condition
         self.progress = progress
         self.check_finite = check_finite
-        self.debug_logging = debug_logging
+        self.fmi_log = fmi_log
+        #: components whose FMU runs in a child process ("all": every one); docs/isolation.md
+        self.isolate = isolate
+        self.step_timeout = step_timeout
         if output_sampling not in ("consistent", "after-step"):
             raise UsageError(f"output_sampling must be 'consistent' or 'after-step', got {output_sampling!r}")
         self.output_sampling = output_sampling
         self._interrupt = False
         self.instances: dict[str, Instance] = {}
+        #: batched exchange plans per set of due components (:meth:`_exchange_plan`); None
+        #: until the instances exist
+        self._plans: dict[frozenset, Any] | None = None
+        #: batched after-step ports (:meth:`_component_ports`); False: not built yet
+        self._ports_after_step: Any = False
+        #: the lean after-step loop's flat list of the last outputs (:meth:`_run_after_step`)
+        self._flat: list[float] | None = None
         self.result = RunResult(start_time=self.start, end_time=self.start)
 
     def interrupt(self) -> None:
@@ -492,8 +230,8 @@ class Master:
         self.src_of: dict[tuple[str, str], tuple[str, str]] = {
             (c.dst_component, c.dst_variable): (c.src_component, c.src_variable) for c in sysm.connections}
         # output ports in direct-feedthrough dependency order (SCCs = loops)
-        nodes, succ = _port_graph(sysm, self.fmus)
-        self.port_order = _topo_sccs(nodes, succ)
+        nodes, succ = port_graph(sysm, self.fmus)
+        self.port_order = topo_sccs(nodes, succ)
         self.loops = [s for s in self.port_order if len(s) > 1 or s[0] in succ.get(s[0], ())]
         if self._plain:
             self.loops = []
@@ -519,9 +257,19 @@ class Master:
             if v not in self.fmus[c].variables:
                 raise UsageError(f"recorded variable {r!r}: component {c!r} has no variable {v!r}")
 
+    def _new_instance(self, name: str):
+        """An :class:`~.fmu.Instance`, or for an isolated component its child-process proxy
+        (:class:`~.isolation.IsolatedInstance`, the same interface)."""
+        isolated = self.isolate == "all" or (self.isolate is not None and not isinstance(self.isolate, str)
+                                             and name in self.isolate)
+        if isolated:
+            from .isolation import IsolatedInstance
+            return IsolatedInstance(self.fmus[name], name, fmi_log=self.fmi_log, timeout=self.step_timeout)
+        return Instance(self.fmus[name], name, fmi_log=self.fmi_log)
+
     def _instantiate(self) -> None:
         for name in self.names:
-            inst = Instance(self.fmus[name], name, debug_logging=self.debug_logging)
+            inst = self._new_instance(name)
             self.instances[name] = inst
             self.result.dostep_time_s[name] = 0.0
             self.result.dosteps[name] = 0
@@ -542,7 +290,7 @@ class Master:
             inst = self.instances[name]
             for pname, value in {**comp.start_values, **comp.parameters}.items():
                 var = inst.var(pname)
-                value = _convert(value, var.type, f"{name}.{pname}")
+                value = convert_value(value, var.type, f"{name}.{pname}")
                 try:
                     inst.set(pname, value)
                 except SimulationError as exc:
@@ -570,7 +318,7 @@ class Master:
                     self._run_plan(ports[c][0], t)
             return
         fdue = self._names_frozen if due is self.names else frozenset(due)
-        plan = self._plans.get(fdue, False) if hasattr(self, "_plans") else None
+        plan = self._plans.get(fdue, False) if self._plans is not None else None
         if plan is False:
             plan = self._plans[fdue] = self._exchange_plan(set(fdue))
         if plan is not None:
@@ -594,10 +342,7 @@ class Master:
                 else:
                     val = self.acc[key].get(t)
                     if self.check_finite and isinstance(val, float) and not math.isfinite(val):
-                        inst = self.instances[c]
-                        raise SimulationError(f"FMU {c!r}: output {key[1]} = {val!r} is not finite at "
-                                              f"t={t!r} s", component=c, time=t, detail=key[1],
-                                              log=list(inst.log))
+                        self._not_finite(c, [key[1]], [val], t)
                     pub[key] = val
 
     def _exchange_plan(self, due: set[str]) -> list | None:
@@ -709,11 +454,7 @@ class Master:
                 insts[c].get_port(port, t)
                 got = vals[:n]
                 if check and not math.isfinite(sum(got)):
-                    for key, v in zip(keys, got):
-                        if not math.isfinite(v):
-                            raise SimulationError(f"FMU {c!r}: output {key[1]} = {v!r} is not finite at "
-                                                  f"t={t!r} s", component=c, time=t, detail=key[1],
-                                                  log=list(insts[c].log))
+                    self._not_finite(c, [k[1] for k in keys], got, t)
                 pub.update(zip(keys, got))
 
     def _do_step(self, name: str, t: float, h: float, *, discard_ok: bool = False) -> bool:
@@ -727,9 +468,7 @@ class Master:
         if st == 2 and discard_ok:
             return False
         if st > 1:
-            label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
-            raise SimulationError(f"FMU {name!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
-                                  component=name, time=t, detail=label, log=list(inst.log))
+            self._step_failed(name, inst, st, t, h)
         return True
 
     def _step_loops(self, comps: list[str], t: float, h: float) -> None:
@@ -863,7 +602,7 @@ class Master:
 
     def _run_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
         """The fixed-step loop: record, check stop time/condition/interrupt, step, exchange.
-        A subclass with another time-stepping scheme (heactv.system.adaptive) overrides
+        A subclass with another time-stepping scheme (heactv.system.engine.adaptive) overrides
         this and reuses the rest of :meth:`run` (setup, initialization, failure handling)."""
         res = self.result
         order = gauss_seidel_order(self.system) if self.algorithm == "gauss-seidel" else self.names
@@ -972,7 +711,7 @@ class Master:
                 _, _, pin, _, in_keys = op_in[0]
                 gather = operator.itemgetter(*[slot[self.src_of[k]] for k in in_keys])
                 self._after_step_in_keys.extend(in_keys)
-            plan.append((c, inst, inst._doStep, inst._getReal, inst._setReal, op_out[0][2], pin, gather))
+            plan.append((c, inst, inst.fmi2DoStep, inst.fmi2GetReal, inst.fmi2SetReal, op_out[0][2], pin, gather))
         self._after_step_plan_cache = plan
         self._flat = None
         return plan
@@ -1015,11 +754,7 @@ class Master:
                         inst._check(f"fmi2GetReal({', '.join(pout.names)})", st, t1)
                     got = pout.values[:pout.n]
                     if check and not math.isfinite(sum(got)):
-                        for name, v in zip(pout.names, got):
-                            if not math.isfinite(v):
-                                raise SimulationError(f"FMU {c!r}: output {name} = {v!r} is not finite at "
-                                                      f"t={t1!r} s", component=c, time=t1, detail=name,
-                                                      log=list(inst.log))
+                        self._not_finite(c, pout.names, got, t1)
                     flat += got
                 for c, inst, _, _, setr, _, pin, gather in plan:
                     if pin is None:
@@ -1043,7 +778,7 @@ class Master:
 
     def _sync_after_step(self) -> None:
         """``published`` and ``inputs_now`` from the last step of :meth:`_run_after_step`."""
-        flat = getattr(self, "_flat", None)
+        flat = self._flat
         if flat is None:
             return
         self.published.update(zip(self._after_step_out_keys, flat))
@@ -1054,13 +789,27 @@ class Master:
         self.inputs_now.update(zip(self._after_step_in_keys, vals))
 
     def _step_status(self, c: str, inst: Instance, st: int, t: float, h: float) -> None:
-        """A non-OK fmi2DoStep status of the lean loop, as :meth:`_do_step` handles it."""
+        """A non-OK fmi2DoStep status of the lean loop (the raw call), as :meth:`_do_step` sees it
+        through :meth:`Instance.do_step`: a Discard that logged Error/Fatal is that status."""
         if st == 2 and inst.worst_logged > 2:
             st = inst.worst_logged
         if st > 1:
-            label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
-            raise SimulationError(f"FMU {c!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
-                                  component=c, time=t, detail=label, log=list(inst.log))
+            self._step_failed(c, inst, st, t, h)
+
+    @staticmethod
+    def _step_failed(c: str, inst: Instance, st: int, t: float, h: float) -> None:
+        """The one failure of a doStep status Discard (not accepted), Error or Fatal."""
+        label = STATUS_NAMES[st] if st < len(STATUS_NAMES) else str(st)
+        raise SimulationError(f"FMU {c!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
+                              component=c, time=t, detail=label, log=list(inst.log))
+
+    def _not_finite(self, c: str, names: Sequence[str], values: Sequence[float], t: float) -> None:
+        """The one failure of a non-finite output: the first of ``names`` whose value is not finite
+        (all values finite: their sum overflowed, nothing to report)."""
+        for name, v in zip(names, values):
+            if not math.isfinite(v):
+                raise SimulationError(f"FMU {c!r}: output {name} = {v!r} is not finite at t={t!r} s",
+                                      component=c, time=t, detail=name, log=list(self.instances[c].log))
 
     def _exchange_all(self, t: float) -> None:
         if self.loops:
@@ -1085,8 +834,7 @@ class Master:
                 key = (c, v.name)
                 val = self.acc[key].get(t)
                 if self.check_finite and isinstance(val, float) and not math.isfinite(val):
-                    raise SimulationError(f"FMU {c!r}: output {v.name} = {val!r} is not finite at t={t!r} s",
-                                          component=c, time=t, detail=v.name, log=list(self.instances[c].log))
+                    self._not_finite(c, [v.name], [val], t)
                 self.published[key] = val
 
     def _value(self, key: tuple[str, str]) -> Any:

@@ -1,11 +1,11 @@
 """``heactv evaluate-estimator``: Monte Carlo evaluation of the speed/slip/sinkage estimator.
 
 Each Monte Carlo run is ONE closed-loop co-simulation of the default scenario
-(:func:`heactv.system.default_system.default_system` with ``estimation=True``: the
+(:func:`heactv.system.vehicle.scenario.default_system` with ``estimation=True``: the
 controller reads the estimator) with its own sensor seed.  A run is described by a plain
 parameter dict (:func:`make_params`) and executed by :func:`run_one` (``params -> dict of
 arrays and scalars``), so the list of runs can go through any task runner (the project's
-``heactv.system.sweep.run_tasks`` when it is installed, otherwise a serial loop).
+``heactv.system.studies.sweep.run_tasks`` when it is installed, otherwise a serial loop).
 
 Per run, against the simulated truth (``vehicle.slip``, ``vehicle.z``, ``vehicle.v``) over
 the recorded samples with ``t >= T_SKIP`` (the first second, the start-up of the plant and
@@ -27,7 +27,7 @@ every GNSS, encoder, ultrasonic and flow-balance update (1 dof).  Both are avera
 instant and compared with the N-run 95 % band ``chi2.ppf([0.025, 0.975], N dof) / N``.
 
 Seeds: the filter's process noise (``q_slip``, ``q_z`` in
-``heactv.system.default_system.ESTIMATION``), the sinkage IMM's parameters (``q_z_quiet``,
+``heactv.system.vehicle.scenario.ESTIMATION``), the sinkage IMM's parameters (``q_z_quiet``,
 ``q_z_manoeuvre``, ``p_stay_quiet``, ``p_stay_manoeuvre``: the defaults of
 :class:`heactv.components.estimator.EstimatorParams`) and the moving-average windows were tuned
 with :func:`tune` on :data:`TUNING_SEEDS` (1000-1009) only; the evaluation uses seeds
@@ -46,7 +46,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import UsageError
+from ..engine.errors import UsageError
 
 __all__ = ["TUNING_SEEDS", "T_SKIP", "MA_WINDOW_SLIP_S", "MA_WINDOW_Z_S", "make_params", "run_one",
            "run_all", "evaluate", "nees_band", "moving_average", "replay_estimator", "replay_scores",
@@ -155,7 +155,7 @@ def _input_column(cols: Mapping[str, np.ndarray], name: str, n: int, input_lead:
     feedthrough of ``z``.  Else the controller's column; zeros if neither is recorded (only
     sinkage_model 3 reads the command).
     """
-    from .default_system import ESTIMATOR_CONNECTIONS
+    from ..vehicle.scenario import ESTIMATOR_CONNECTIONS
     echo = cols.get("estimator.fan_speed_cmd_in")
     if name == "fan_speed_cmd" and echo is not None:
         out = np.empty(n)
@@ -210,7 +210,9 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     """One closed-loop co-simulation with the sensor seed ``params["seed"]``; errors and
     consistency statistics.  Deterministic for given params."""
     from heactv.components.vehicle import VehicleParams
-    from .default_system import SCENARIO, estimation_parameters, run_default
+    from ..engine.run import run
+    from ..vehicle.scenario import SCENARIO, default_system, estimation_parameters
+    from ..vehicle.summary import summarize
     scen = copy.deepcopy(dict(SCENARIO))
     est = {**scen["estimation"], **dict(params.get("estimation") or {})}
     est["seed"] = int(params["seed"])
@@ -218,15 +220,16 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     scen["estimation"] = est
     if params.get("distance_m") is not None:
         scen["distance_m"] = float(params["distance_m"])
-    from .default_system import default_system
-    algorithm = str(params.get("algorithm") or default_system(estimation=True).metadata["algorithm"])
-    res, summary = run_default(scenario=scen, estimation=True, progress=None, algorithm=algorithm)
+    algorithm = str(params.get("algorithm") or scen["algorithm"])
+    res = run(default_system(scenario=scen, algorithm=algorithm))
+    cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
+    summary = summarize(cols, res.status, res.steps)
     if res.status not in ("completed", "stopped"):
         raise UsageError(f"run with seed {params['seed']}: {res.status} ({res.reason})")
     cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
     t = cols["time"]
     vp = VehicleParams()
-    ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket}, algorithm)["estimator"]
+    ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket}, algorithm, float(scen["step_s"]))["estimator"]
     rep = replay_estimator(cols, ep, input_lead=_input_lead(algorithm))
     # the replay must reproduce the FMU's outputs (same code, same inputs)
     from heactv.components.estimator import Estimator
@@ -281,7 +284,7 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
 
 def run_all(param_list: Sequence[Mapping[str, Any]], workers: int = 1) -> list[dict[str, Any]]:
     """``run_one`` over the list: serially for ``workers <= 1``, else through
-    :func:`heactv.system.sweep.run_tasks` (dask worker processes)."""
+    :func:`heactv.system.studies.sweep.run_tasks` (dask worker processes)."""
     if workers <= 1:
         return [run_one(p) for p in param_list]
     from .sweep import TaskFailure, run_tasks
@@ -456,7 +459,7 @@ def replay_scores(task: Mapping[str, Any]) -> list[dict[str, float]]:
     Returns, per candidate, the sums of squared slip and sinkage errors, their sample counts
     (the evaluation's selection: t >= T_SKIP, slip only where the true speed >= V_EVAL_MIN) and
     the sum of the sinkage NEES ``e_z^2 / P_zz``.  A top-level function of one argument, so
-    the runs can go through :func:`heactv.system.sweep.run_tasks`.
+    the runs can go through :func:`heactv.system.studies.sweep.run_tasks`.
     """
     cols = task["cols"]
     t = cols["time"]
@@ -478,11 +481,11 @@ def _input_lead(algorithm: str) -> int:
     """Row offset of the estimator's inputs in the record (see :func:`replay_estimator`)."""
     if algorithm != "gauss-seidel":
         return 0
-    from .default_system import default_system
-    from .master import gauss_seidel_order
+    from ..vehicle.scenario import default_system
+    from ..engine.graph import gauss_seidel_order
     order = gauss_seidel_order(default_system(estimation=True))
     # every component that feeds the estimator must sit on the same side of it (one lead for all)
-    from .default_system import ESTIMATOR_CONNECTIONS
+    from ..vehicle.scenario import ESTIMATOR_CONNECTIONS
     leads = {int(order.index(a.split(".", 1)[0]) < order.index("estimator")) for a, _ in ESTIMATOR_CONNECTIONS}
     if len(leads) != 1:
         raise UsageError(f"the estimator's sources straddle it in the Gauss-Seidel order {order}: no single "
@@ -503,10 +506,10 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     cushion-pressure input, and for the flow balance's ``(sigma_flow, tau_flow_bias)`` (the minimum
     over each grid product among the candidates whose pooled sinkage NEES is at most
     :data:`SINKAGE_NEES_MAX`).  With ``workers > 1`` the replays run one task per seed through
-    :func:`heactv.system.sweep.run_tasks`.
+    :func:`heactv.system.studies.sweep.run_tasks`.
     """
     from heactv.components.vehicle import VehicleParams
-    from .default_system import SCENARIO, estimation_parameters
+    from ..vehicle.scenario import SCENARIO, estimation_parameters
     plist = [dict(p, keep_columns=True) for p in make_params(len(seeds), filter_type=filter_type,
                                                             distance_m=distance_m, seed_base=seeds[0],
                                                             allow_tuning_seeds=True)]
@@ -612,7 +615,7 @@ def cmd_evaluate_estimator(args) -> int:
     plist = make_params(args.runs, filter_type=args.filter, distance_m=args.distance, seed_base=args.seed_base)
     results = run_all(plist, args.workers)
     ev = evaluate(results)
-    ev["runner"] = "heactv.system.sweep.run_tasks" if args.workers > 1 else "serial"
+    ev["runner"] = "heactv.system.studies.sweep.run_tasks" if args.workers > 1 else "serial"
     ev["distance_m"] = args.distance
     if args.out:
         ev["figures"] = [p.name for p in figures(results, Path(args.out))]
@@ -637,7 +640,7 @@ def register(subparsers) -> dict[str, Callable[[Any], int]]:
     p.add_argument("--distance", type=float, default=None, metavar="M",
                    help="distance of each run [m] (default: the scenario's 50 m)")
     p.add_argument("--seed-base", type=int, default=0, metavar="K", help="first evaluation seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="parallel workers (heactv.system.sweep if present)")
+    p.add_argument("--workers", type=int, default=1, help="parallel workers (heactv.system.studies.sweep if present)")
     p.add_argument("--tune", action="store_true",
                    help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
                         "tuning seeds")

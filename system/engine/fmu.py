@@ -6,30 +6,32 @@ Two runtime facts shape this module (see docs/master.md):
   shared library*.  pythonfmu binaries do not survive being unloaded and loaded again
   (segfault at the next instantiate).  So :meth:`Instance.free` calls only
   ``fmi2FreeInstance`` and the library is never unloaded.
-* Each FMU file is extracted once per process (cache keyed by path, mtime and size);
-  the extracted folders are removed at interpreter exit.
+* An FMU is extracted once per *content* into a cache folder named by its SHA-256
+  (:mod:`.archive`: ``~/.cache/heactv/fmus/<sha256>/``, reused by later runs), and only what
+  is used (``modelDescription.xml``, ``binaries/<platform>/``, ``resources/``) within the
+  archive limits.  Two copies of the same bytes, whatever their names, share one folder, so
+  their library is loaded once.  The folder's path never depends on the file name, and it
+  is one pythonfmu can read back from its resource URI (:func:`.archive.uri_safe`).
 
 Values are exchanged through preallocated ctypes arrays (:class:`RealPort`), calling the
 raw FMI functions, which is several times faster than fmpy's convenience wrappers.
 """
 from __future__ import annotations
 
-import atexit
 import ctypes
 import math
 import os
-import shutil
-import tempfile
 import threading
-import zipfile
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from .errors import FMUFileError, SimulationError
+from . import archive
+from .description import System
+from .errors import FMUFileError, SimulationError, UsageError
 
-__all__ = ["Variable", "FMUFile", "load_fmu", "Instance", "RealPort", "STATUS_NAMES"]
+__all__ = ["Variable", "FMUFile", "load_fmu", "load_system_fmus", "Instance", "RealPort", "STATUS_NAMES"]
 
 STATUS_NAMES = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
@@ -86,18 +88,14 @@ class FMUFile:
         return list(deps)
 
 
-_CACHE: dict[tuple[str, int, int], FMUFile] = {}
+#: (path, mtime, size, inode) -> FMUFile: the fast path of repeated loads of one file
+_CACHE: dict[tuple[str, int, int, int], FMUFile] = {}
+#: (path, sha256) -> FMUFile: the same file with the same bytes is the same FMUFile
+_BY_CONTENT: dict[tuple[str, str], FMUFile] = {}
 _CACHE_LOCK = threading.Lock()
-_TMP_DIRS: list[str] = []
 #: logger callbacks handed to FMUs: kept for the life of the process, since an FMU may
 #: call its logger after fmi2FreeInstance returns (pythonfmu flushes queued messages late)
 _KEEP_ALIVE: list[Any] = []
-
-
-@atexit.register
-def _cleanup() -> None:  # pragma: no cover - at exit
-    for d in _TMP_DIRS:
-        shutil.rmtree(d, ignore_errors=True)
 
 
 def _unit_of(v: Any) -> str | None:
@@ -127,75 +125,101 @@ def _check_fmi_version(p: Path, md_path: str) -> None:
         raise FMUFileError(f"{p}: the FMU supports {kind}; heactv takes FMI 2.0 co-simulation FMUs")
 
 
+def _extract_fmu(a: archive.Archive, folder: Path) -> None:
+    """Extract the members heactv uses: ``modelDescription.xml``, ``binaries/<platform>/``,
+    ``resources/`` (not the documentation, the sources or other platforms' binaries)."""
+    from fmpy import platform as fmpy_platform
+    if "modelDescription.xml" not in a.members:
+        raise FMUFileError(f"{a.path}: not an FMU (no modelDescription.xml in the archive)")
+    prefix = f"binaries/{fmpy_platform}/"
+    a.extract(folder, a.select(lambda n: n == "modelDescription.xml" or n.startswith(prefix)
+                               or n.startswith("resources/")))
+
+
+def _read_extracted(p: Path, folder: Path) -> tuple[Any, dict[str, Variable], dict[str, list[str] | None],
+                                                    dict[str, Any]]:
+    """Model description, variables, dependencies and capabilities of the FMU extracted in
+    ``folder`` (no path inside: shared by every copy of the same bytes)."""
+    from fmpy import platform as fmpy_platform
+    from fmpy import read_model_description
+
+    md_path = os.path.join(folder, "modelDescription.xml")
+    _check_fmi_version(p, md_path)
+    try:
+        md = read_model_description(md_path)
+    except Exception as exc:
+        raise FMUFileError(f"{p}: invalid modelDescription.xml: {' '.join(str(exc).split())}") from None
+    if md.fmiVersion != "2.0":
+        raise FMUFileError(f"{p}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
+    if md.coSimulation is None:
+        raise FMUFileError(f"{p}: the FMU supports model exchange only; heactv takes "
+                           f"FMI 2.0 co-simulation FMUs")
+    lib = Path(folder, "binaries", fmpy_platform,
+               md.coSimulation.modelIdentifier + (".dll" if os.name == "nt" else ".so"))
+    if not lib.is_file():
+        raise FMUFileError(f"{p}: no binary for platform {fmpy_platform} ({lib.name})")
+    variables: dict[str, Variable] = {}
+    for v in md.modelVariables:
+        variables[v.name] = Variable(
+            name=v.name, vr=int(v.valueReference), type=v.type, causality=v.causality,
+            variability=v.variability, unit=_unit_of(v), start=v.start,
+            description=v.description or "", initial=getattr(v, "initial", None))
+    deps: dict[str, list[str] | None] = {}
+    for u in md.outputs:
+        deps[u.variable.name] = None if u.dependencies is None else [d.name for d in u.dependencies]
+    cs = md.coSimulation
+    caps = {k: getattr(cs, k, None) for k in (
+        "modelIdentifier", "needsExecutionTool", "canHandleVariableCommunicationStepSize",
+        "canInterpolateInputs", "maxOutputDerivativeOrder", "canRunAsynchronuously",
+        "canBeInstantiatedOnlyOncePerProcess", "canNotUseMemoryManagementFunctions",
+        "canGetAndSetFMUstate", "canSerializeFMUstate", "providesDirectionalDerivative")}
+    return md, variables, deps, caps
+
+
 def load_fmu(path: str | os.PathLike) -> FMUFile:
-    """Extract (once per process and file version) and parse an FMU.
+    """Extract (once per content, into the cache of :mod:`.archive`) and parse an FMU.
+
+    The same file loaded again is the same :class:`FMUFile` (also after it was rewritten with
+    the same bytes); a copy of the same bytes under another name is another FMUFile (its own
+    ``path``, for messages) with the same ``unzip_dir`` and model description.
 
     Raises
     ------
     FMUFileError
-        Missing file, not a zip, no modelDescription.xml, not FMI 2.0 co-simulation,
-        or no binary for this platform.
+        Missing file, not a zip, no modelDescription.xml, an archive refused by the limits
+        (size, member count, compression ratio, encrypted member, unsupported compression,
+        member outside the archive), not FMI 2.0 co-simulation, or no binary for this platform.
     """
-    from fmpy import platform as fmpy_platform
-    from fmpy import read_model_description
-
     p = Path(path).resolve()
     if not p.is_file():
         raise FMUFileError(f"FMU file not found: {p}")
     st = p.stat()
-    key = (str(p), st.st_mtime_ns, st.st_size)
+    key = (str(p), st.st_mtime_ns, st.st_size, st.st_ino)
     with _CACHE_LOCK:
-        if key in _CACHE:
-            return _CACHE[key]
-        if not zipfile.is_zipfile(p):
-            raise FMUFileError(f"{p}: not an FMU (not a zip archive)")
-        try:
-            with zipfile.ZipFile(p) as z:
-                names = set(z.namelist())
-                if "modelDescription.xml" not in names:
-                    raise FMUFileError(f"{p}: not an FMU (no modelDescription.xml in the archive)")
-                tmp = tempfile.mkdtemp(prefix=f"heactv_{p.stem}_")
-                _TMP_DIRS.append(tmp)
-                for n in names:
-                    target = Path(tmp, n).resolve()
-                    if not str(target).startswith(str(Path(tmp).resolve())):
-                        raise FMUFileError(f"{p}: archive member {n!r} points outside the FMU")
-                z.extractall(tmp)
-        except zipfile.BadZipFile as exc:
-            raise FMUFileError(f"{p}: not an FMU ({exc})") from None
-        _check_fmi_version(p, os.path.join(tmp, "modelDescription.xml"))
-        try:
-            md = read_model_description(os.path.join(tmp, "modelDescription.xml"))
-        except Exception as exc:
-            raise FMUFileError(f"{p}: invalid modelDescription.xml: {' '.join(str(exc).split())}") from None
-        if md.fmiVersion != "2.0":
-            raise FMUFileError(f"{p}: FMI version {md.fmiVersion}, only FMI 2.0 is supported")
-        if md.coSimulation is None:
-            raise FMUFileError(f"{p}: the FMU supports model exchange only; heactv takes "
-                               f"FMI 2.0 co-simulation FMUs")
-        lib = Path(tmp, "binaries", fmpy_platform,
-                   md.coSimulation.modelIdentifier + (".dll" if os.name == "nt" else ".so"))
-        if not lib.is_file():
-            raise FMUFileError(f"{p}: no binary for platform {fmpy_platform} ({lib.name})")
-        variables: dict[str, Variable] = {}
-        for v in md.modelVariables:
-            variables[v.name] = Variable(
-                name=v.name, vr=int(v.valueReference), type=v.type, causality=v.causality,
-                variability=v.variability, unit=_unit_of(v), start=v.start,
-                description=v.description or "", initial=getattr(v, "initial", None))
-        deps: dict[str, list[str] | None] = {}
-        for u in md.outputs:
-            deps[u.variable.name] = None if u.dependencies is None else [d.name for d in u.dependencies]
-        cs = md.coSimulation
-        caps = {k: getattr(cs, k, None) for k in (
-            "modelIdentifier", "needsExecutionTool", "canHandleVariableCommunicationStepSize",
-            "canInterpolateInputs", "maxOutputDerivativeOrder", "canRunAsynchronuously",
-            "canBeInstantiatedOnlyOncePerProcess", "canNotUseMemoryManagementFunctions",
-            "canGetAndSetFMUstate", "canSerializeFMUstate", "providesDirectionalDerivative")}
-        fmu = FMUFile(path=p, unzip_dir=Path(tmp), model_description=md, variables=variables,
-                      dependencies=deps, capabilities=caps)
+        fmu = _CACHE.get(key)
+        if fmu is not None and fmu.unzip_dir.is_dir():
+            return fmu
+        digest, folder, (md, variables, deps, caps) = archive.extract_cached(
+            p, section="fmus", fill=_extract_fmu, check=lambda d: _read_extracted(p, d),
+            error=FMUFileError, kind="an FMU")
+        fmu = _BY_CONTENT.get((str(p), digest))
+        if fmu is None or fmu.unzip_dir != folder:
+            fmu = FMUFile(path=p, unzip_dir=folder, model_description=md, variables=variables,
+                          dependencies=deps, capabilities=caps)
+            _BY_CONTENT[(str(p), digest)] = fmu
         _CACHE[key] = fmu
         return fmu
+
+
+def load_system_fmus(system: System) -> dict[str, FMUFile]:
+    """Load (extract once, parse) every component's FMU."""
+    out = {}
+    for name, comp in system.components.items():
+        try:
+            out[name] = load_fmu(comp.fmu)
+        except FMUFileError as exc:
+            raise FMUFileError(f"component {name!r}: {exc}") from None
+    return out
 
 
 def _diagnose_python_fmu(unzip_dir: Path) -> str | None:
@@ -222,6 +246,36 @@ def _diagnose_python_fmu(unzip_dir: Path) -> str | None:
     return f"the FMU's Python script {module!r} cannot be imported: {lines[-1].strip()}" if lines else None
 
 
+#: FMI 2.0's status categories (section 2.1.5): the ones switched on by default when the FMU
+#: declares them, so that warnings and failures reach the run's error message
+STATUS_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal",
+                     "logStatusPending")
+
+
+def declared_log_categories(fmu: FMUFile) -> list[str]:
+    """The ``<LogCategories>`` an FMU declares, in its order."""
+    return [c.name for c in (fmu.model_description.logCategories or [])]
+
+
+def log_categories_for(fmu: FMUFile, fmi_log: Sequence[str] | None) -> tuple[list[str], bool]:
+    """``(categories, loggingOn)`` for :class:`Instance`.
+
+    ``fmi_log=None`` (the default): debug logging off, and only the status categories the FMU
+    declares (:data:`STATUS_CATEGORIES`) switched on; none when it declares none.  An empty
+    sequence: every category (``nCategories = 0``).  Names: exactly those, each of which the FMU
+    must declare (:class:`~.errors.UsageError` otherwise).
+    """
+    declared = declared_log_categories(fmu)
+    if fmi_log is None:
+        return [c for c in declared if c in STATUS_CATEGORIES], False
+    wanted = list(dict.fromkeys(fmi_log))
+    unknown = [c for c in wanted if c not in declared]
+    if unknown:
+        raise UsageError(f"--fmi-log: {fmu.path.name} declares no log categor{'y' if len(unknown) == 1 else 'ies'} "
+                         f"{', '.join(unknown)}; it declares: {', '.join(declared) or '(none)'}")
+    return wanted, True
+
+
 class RealPort:
     """Preallocated value-reference and value arrays for one group of Real variables."""
 
@@ -237,7 +291,8 @@ class RealPort:
 class Instance:
     """One FMU instance (fmpy ``FMU2Slave`` underneath) with captured log messages."""
 
-    def __init__(self, fmu: FMUFile, name: str, *, log_size: int = 50, debug_logging: bool = True):
+    def __init__(self, fmu: FMUFile, name: str, *, log_size: int = 50,
+                 fmi_log: Sequence[str] | None = None):
         from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
         from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
         from fmpy import calloc, free
@@ -278,27 +333,28 @@ class Instance:
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._callbacks = cb
         _KEEP_ALIVE.append((cb, cb.logger, logger))
+        categories, logging_on = log_categories_for(fmu, fmi_log)
         try:
-            self.slave.instantiate(callbacks=cb, loggingOn=debug_logging)
+            self.slave.instantiate(callbacks=cb, loggingOn=logging_on)
         except Exception as exc:
             why = _diagnose_python_fmu(fmu.unzip_dir)
             raise FMUFileError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}"
                                + (f"; {why}" if why else "") + "".join(f"; {m}" for m in self.log)) from None
         self.component = self.slave.component
-        if debug_logging:
-            try:  # forward warnings and failures (pythonfmu queues them per category)
-                self.slave.setDebugLogging(True, ["logStatusWarning", "logStatusDiscard",
-                                                  "logStatusError", "logStatusFatal"])
-            except Exception:
-                pass
+        if categories:
+            # only categories the FMU declares (FMI 2.0, fmi2SetDebugLogging): a standard FMU
+            # answers any other with fmi2Error and refuses every later call
+            self._call("fmi2SetDebugLogging", self.slave.setDebugLogging, True, categories)
+        elif logging_on:  # every category: nCategories = 0
+            self._call("fmi2SetDebugLogging", self.slave.setDebugLogging, True, [])
         f = self.slave._functions
-        self._doStep = f["fmi2DoStep"]
-        self._getReal = f["fmi2GetReal"]
-        self._setReal = f["fmi2SetReal"]
-        self._getInteger = f["fmi2GetInteger"]
-        self._setInteger = f["fmi2SetInteger"]
-        self._getBoolean = f["fmi2GetBoolean"]
-        self._setBoolean = f["fmi2SetBoolean"]
+        self.fmi2DoStep = f["fmi2DoStep"]
+        self.fmi2GetReal = f["fmi2GetReal"]
+        self.fmi2SetReal = f["fmi2SetReal"]
+        self.fmi2GetInteger = f["fmi2GetInteger"]
+        self.fmi2SetInteger = f["fmi2SetInteger"]
+        self.fmi2GetBoolean = f["fmi2GetBoolean"]
+        self.fmi2SetBoolean = f["fmi2SetBoolean"]
 
     # -- helpers ------------------------------------------------------------------------
     def var(self, name: str) -> Variable:
@@ -354,13 +410,13 @@ class Instance:
 
     # -- values -------------------------------------------------------------------------
     def get_port(self, port: RealPort, time: float | None = None) -> Any:
-        st = self._getReal(self.component, port.vrs, port.n, port.values)
+        st = self.fmi2GetReal(self.component, port.vrs, port.n, port.values)
         if st > 1:
             self._check(f"fmi2GetReal({', '.join(port.names)})", st, time)
         return port.values
 
     def set_port(self, port: RealPort, time: float | None = None) -> None:
-        st = self._setReal(self.component, port.vrs, port.n, port.values)
+        st = self.fmi2SetReal(self.component, port.vrs, port.n, port.values)
         if st > 1:
             self._check(f"fmi2SetReal({', '.join(port.names)})", st, time)
 
@@ -371,7 +427,7 @@ class Instance:
         that status: pythonfmu FMUs (ours) can only return OK/Discard safely and say
         "error"/"fatal" through the logger (docs/fmus.md, "Status mapping")."""
         self.worst_logged = 0
-        st = self._doStep(self.component, t, h, 1)
+        st = self.fmi2DoStep(self.component, t, h, 1)
         if st == 2 and self.worst_logged > 2:
             return self.worst_logged
         return st
@@ -381,15 +437,15 @@ class Instance:
         vr = (ctypes.c_uint * 1)(v.vr)
         if v.type == "Real":
             val = (ctypes.c_double * 1)()
-            st = self._getReal(self.component, vr, 1, val)
+            st = self.fmi2GetReal(self.component, vr, 1, val)
             out: Any = val[0]
         elif v.type in ("Integer", "Enumeration"):
             val = (ctypes.c_int * 1)()
-            st = self._getInteger(self.component, vr, 1, val)
+            st = self.fmi2GetInteger(self.component, vr, 1, val)
             out = val[0]
         elif v.type == "Boolean":
             val = (ctypes.c_int * 1)()
-            st = self._getBoolean(self.component, vr, 1, val)
+            st = self.fmi2GetBoolean(self.component, vr, 1, val)
             out = bool(val[0])
         else:
             return self.slave.getString([v.vr])[0].decode()
@@ -401,11 +457,11 @@ class Instance:
         v = self.var(name)
         vr = (ctypes.c_uint * 1)(v.vr)
         if v.type == "Real":
-            st = self._setReal(self.component, vr, 1, (ctypes.c_double * 1)(float(value)))
+            st = self.fmi2SetReal(self.component, vr, 1, (ctypes.c_double * 1)(float(value)))
         elif v.type in ("Integer", "Enumeration"):
-            st = self._setInteger(self.component, vr, 1, (ctypes.c_int * 1)(int(value)))
+            st = self.fmi2SetInteger(self.component, vr, 1, (ctypes.c_int * 1)(int(value)))
         elif v.type == "Boolean":
-            st = self._setBoolean(self.component, vr, 1, (ctypes.c_int * 1)(1 if value else 0))
+            st = self.fmi2SetBoolean(self.component, vr, 1, (ctypes.c_int * 1)(1 if value else 0))
         else:
             self.slave.setString([v.vr], [str(value).encode()])
             return

@@ -1,9 +1,9 @@
 """Co-simulation accuracy: the default scenario against its monolithic reference.
 
 ``heactv accuracy [--out DIR] [--json FILE] [--fast]`` (registered by
-:mod:`heactv.system.validation`) runs
+:mod:`heactv.system.studies.validation`) runs
 
-* the monolithic reference (:class:`~heactv.system.monolithic.MonolithicSystem`): the
+* the monolithic reference (:class:`~heactv.system.studies.monolithic.MonolithicSystem`): the
   same component equations of the *plain* default system (truth-fed controller, no
   sensors or estimator) as one ODE, :func:`scipy.integrate.solve_ivp` (LSODA,
   rtol 1e-9, atol 1e-11), no FMI;
@@ -23,17 +23,18 @@ vanishing macro step is ``v_bus_held = v_bus``; the reference solves exactly tha
 """
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["QUANTITIES", "STEPS", "FAST", "plain_system", "reference", "cosimulate", "errors",
-           "observed_order", "study", "write_doc", "cmd_accuracy", "add_parser"]
+from ..vehicle.scenario import plain_system
+
+__all__ = ["QUANTITIES", "STEPS", "FAST", "reference", "cosimulate", "errors",
+           "observed_order", "study", "write_doc", "cmd_accuracy", "register"]
 
 #: compared outputs: column -> (label, unit, scale for the relative error)
 QUANTITIES: dict[str, tuple[str, str]] = {
@@ -54,14 +55,6 @@ DOC = "docs/accuracy.md"
 COMMAND = "heactv accuracy --out docs/accuracy --json docs/accuracy/accuracy.json"
 
 
-def plain_system(build_dir=None):
-    """The default scenario without sensors/estimator (truth-fed controller)."""
-    from .default_system import default_system
-    if "estimation" in inspect.signature(default_system).parameters:
-        return default_system(build_dir, estimation=False)
-    return default_system(build_dir)  # pragma: no cover - before the estimation keyword
-
-
 def reference(system, times: np.ndarray, rtol: float = REF_RTOL, atol: float = REF_ATOL) -> dict:
     """Monolithic reference outputs on ``times`` (plus ``_info``)."""
     from .monolithic import MonolithicSystem
@@ -76,12 +69,12 @@ def reference(system, times: np.ndarray, rtol: float = REF_RTOL, atol: float = R
 
 def cosimulate(system, step: float, algorithm: str, stop_time: float) -> dict:
     """Co-simulation columns of the compared quantities (no stop condition)."""
-    from .master import Master
-    m = Master(system, step=step, stop_time=stop_time, algorithm=algorithm,
-               record=list(QUANTITIES), iterate_loops=False)
-    res = m.run()
+    from ..engine.run import RunOptions, run
+    experiment = system.experiment.replace(step=step, stop_time=stop_time, algorithm=algorithm)
+    experiment.stop_condition = None
+    res = run(system, experiment, RunOptions(record=list(QUANTITIES)))
     if res.status != "completed":
-        from .errors import SimulationError
+        from ..engine.errors import SimulationError
         raise SimulationError(f"co-simulation h={step} {algorithm}: {res.status}")
     out = {c: np.asarray(res.column(c), dtype=float) for c in ["time", *QUANTITIES]}
     out["_info"] = {"wall_time_s": res.wall_time_s, "steps": res.steps}
@@ -244,7 +237,7 @@ def reading(results: dict) -> str:
             parts.append("Gauss-Seidel is not uniformly better: at 10 ms its sinkage error is larger than "
                          "Jacobi's while its speed and pressure errors are smaller.")
     parts.append("\nThe default scenario runs Gauss-Seidel at 10 ms (system metadata `algorithm` in "
-                 "`heactv.system.default_system`).  The error-controlled variable step "
+                 "`heactv.system.vehicle.scenario`).  The error-controlled variable step "
                  "(`heactv run --algorithm adaptive --tolerance TOL`) is in the next section.")
     return "\n".join(parts)
 
@@ -281,7 +274,7 @@ not write this page).
   terrain, plenum, propeller, electrical, controller fed with the true values; no sensors
   or estimator), 3433.5 N on Sarawak peat, 10 km/h target, soft patch 15..35 m; fixed stop
   time {results['stop_time_s']:g} s (no stop condition, so every run has the same grid).
-* **Reference**: `heactv.system.monolithic.MonolithicSystem`: the same component classes
+* **Reference**: `heactv.system.studies.monolithic.MonolithicSystem`: the same component classes
   and parameters, outputs evaluated in direct-feedthrough order (variable-level levels,
   {ref['passes']} passes), one ODE for `solve_ivp` (LSODA, rtol {REF_RTOL:g}, atol {REF_ATOL:g},
   {ref['rhs_calls']} right-hand sides, {ref['wall_time_s']:.0f} s).  The controller's
@@ -350,13 +343,15 @@ def replace_adaptive_block(text: str, section: str) -> str:
     return text.replace(old, block)
 
 
-def add_parser(sub) -> None:
+def register(sub) -> dict[str, Callable]:
+    """Add ``accuracy`` to the CLI (called by heactv.system.cli)."""
     p = sub.add_parser("accuracy", help="co-simulation error against the monolithic reference")
     p.add_argument("--out", default="docs/accuracy", help="folder for the figure (default docs/accuracy)")
     p.add_argument("--json", help="write the results as JSON to this file")
     p.add_argument("--doc", help=f"Markdown page to write (default {DOC} unless --fast)")
     p.add_argument("--fast", action="store_true", help="short run (1 s, 4 steps) for CI")
     p.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
+    return {"accuracy": cmd_accuracy}
 
 
 def cmd_accuracy(args) -> int:

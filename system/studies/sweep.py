@@ -4,7 +4,7 @@
 docs/performance.md, "Sweeps", for the SPEC format).  The reusable part is
 :func:`run_tasks`, which ``heactv evaluate-estimator`` and ``heactv validate`` use too::
 
-    from heactv.system.sweep import run_tasks, TaskFailure
+    from heactv.system.studies.sweep import run_tasks, TaskFailure
     results = run_tasks(fn, [params0, params1, ...], workers=2)   # LocalCluster, 2 processes
     results = run_tasks(fn, params, scheduler="tcp://host:8786")  # an existing cluster
     results = run_tasks(fn, params, workers=0)                    # in-process, serial
@@ -19,7 +19,7 @@ Facts this module relies on (docs/performance.md):
   (``LocalCluster(n_workers=N, threads_per_worker=1, processes=True)``);
 * the FMUs are built/checked ONCE in the client; the tasks carry the :class:`System`
   (FMU *paths*), and each worker process extracts each FMU once
-  (:func:`heactv.system.fmu.load_fmu` caches by path), not once per task;
+  (:func:`heactv.system.engine.fmu.load_fmu` caches by path), not once per task;
 * never ``freeInstance`` a pythonfmu FMU (the master only calls ``fmi2FreeInstance``).
 """
 from __future__ import annotations
@@ -38,7 +38,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import SystemDescriptionError, UsageError
+from ..engine.errors import SystemDescriptionError, UsageError
 
 __all__ = ["run_tasks", "TaskFailure", "SweepSpec", "load_spec", "parse_spec", "expand",
            "run_one", "run_sweep", "write_table", "plot_sweep", "register", "STATS"]
@@ -183,7 +183,7 @@ class SweepSpec:
     stop_time: float | None = None
     step: float | None = None
     stop_condition: str | None = None   # None: the system's; "none": no stop condition
-    algorithm: str = "jacobi"
+    algorithm: str | None = None   # None: the system's own
     parameters: list[Parameter] = field(default_factory=list)
     samples: int = 0
     seed: int | None = None
@@ -237,10 +237,10 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
             raise UsageError(f"{source}: sweep.stop_condition must be a string like 'vehicle.x >= 50' or 'none'")
         spec.stop_condition = sw["stop_condition"]
         if spec.stop_condition.strip().lower() != "none":
-            from .master import StopCondition
+            from ..engine.master import StopCondition
             StopCondition.parse(spec.stop_condition)
-    spec.algorithm = sw.get("algorithm", "jacobi")
-    if spec.algorithm not in ("jacobi", "gauss-seidel"):
+    spec.algorithm = sw.get("algorithm")
+    if spec.algorithm is not None and spec.algorithm not in ("jacobi", "gauss-seidel"):
         raise UsageError(f"{source}: sweep.algorithm must be 'jacobi' or 'gauss-seidel', got {spec.algorithm!r}")
     if "seed" in sw:
         if not isinstance(sw["seed"], int) or isinstance(sw["seed"], bool):
@@ -324,7 +324,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
     bad = set(outs) - {"summary", "columns"}
     if bad:
         raise UsageError(f"{source}: [outputs]: unknown key(s) {', '.join(sorted(bad))}")
-    from .default_system import SUMMARY
+    from ..vehicle.summary import SUMMARY
     for s in outs.get("summary", []):
         if s not in SUMMARY:
             raise UsageError(f"{source}: outputs.summary: unknown quantity {s!r} (known: {', '.join(SUMMARY)})")
@@ -404,8 +404,8 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
     run_id, the parameters, the outputs, status, error, wall_time_s, worker_pid.
     An error of the run is caught and reported in the row (status "failed").
     """
-    from .default_system import summarize
-    from .master import Master
+    from ..engine.run import RunOptions, run
+    from ..vehicle.summary import summarize
     row: dict[str, Any] = {"run_id": task["run_id"], **task["params"]}
     names = [f"{s}" for s in task["summary"]] + [f"{st}:{c}" for st, c in task["columns"]]
     for n in names:
@@ -418,18 +418,15 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
             system.set(k, v)
         cond = task["stop_condition"]
         if cond is None:
-            cond = system.metadata.get("stop_condition")
+            cond = system.experiment.stop_condition
         elif str(cond).strip().lower() == "none":
             cond = None
-        step = task["step"] or system.step
-        if step is None:
+        experiment = system.experiment.replace(step=task["step"], stop_time=task["stop_time"],
+                                               algorithm=task["algorithm"])
+        experiment.stop_condition = cond
+        if experiment.step is None:
             raise UsageError("no step size: give sweep.step (the system does not define one)")
-        from .default_system import align_estimator_timing
-        align_estimator_timing(system, task["algorithm"], step)
-        m = Master(system, step=step, stop_time=task["stop_time"], algorithm=task["algorithm"],
-                   stop_condition=cond, iterate_loops=bool(system.metadata.get("iterate_loops", False)),
-                   record=task.get("record"))
-        res = m.run()
+        res = run(system, experiment, RunOptions(record=task.get("record")))
         cols = {c: res.column(c) for c in res.columns}
         if task["summary"]:
             s = summarize(cols, res.status, res.steps)
@@ -446,13 +443,13 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
         row["error"] = " ".join(f"{type(exc).__name__}: {exc}".split())
     row["wall_time_s"] = _time.perf_counter() - t0
     row["worker_pid"] = os.getpid()
-    from . import fmu as _fmu
-    row["worker_fmu_extractions"] = len(_fmu._TMP_DIRS)   # FMU files extracted in this process so far
+    from ..engine import archive as _archive
+    row["worker_fmu_extractions"] = len(_archive.extraction_folders())  # FMU contents this process loaded so far
     return row
 
 
 def _check_names(system, names: Iterable[str], what: str) -> None:
-    from .fmu import load_fmu
+    from ..engine.fmu import load_fmu
     for n in names:
         comp, _, var = n.partition(".")
         if comp not in system.components:
@@ -467,13 +464,13 @@ def _check_names(system, names: Iterable[str], what: str) -> None:
 
 
 def _check_values(system, runs, fixed) -> None:
-    from .fmu import load_fmu
-    from .master import _convert
+    from ..engine.fmu import load_fmu
+    from ..engine.checks import convert_value
     for values in [fixed, *runs]:
         for n, v in values.items():
             comp, _, var = n.partition(".")
             try:
-                _convert(v, load_fmu(system.components[comp].fmu).variables[var].type, n)
+                convert_value(v, load_fmu(system.components[comp].fmu).variables[var].type, n)
             except SystemDescriptionError as exc:
                 raise UsageError(str(exc)) from None
 
@@ -482,12 +479,13 @@ def build_tasks(spec: SweepSpec, build_dir: str | Path | None = None) -> tuple[A
     """The system (FMUs built/checked once, here) and one task per run."""
     import warnings
     if spec.system == "default":
-        from .default_system import default_system
+        from ..vehicle.scenario import default_system
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            system = default_system(build_dir)
+            # built for the sweep's algorithm and step, so the estimator's timing follows them
+            system = default_system(build_dir, algorithm=spec.algorithm, step=spec.step)
     else:
-        from .ssp import read_ssp
+        from ..engine.ssp import read_ssp
         system = read_ssp(spec.system)
     _check_names(system, [p.name for p in spec.parameters], "varied parameter")
     _check_names(system, spec.fixed, "fixed parameter")
@@ -497,7 +495,7 @@ def build_tasks(spec: SweepSpec, build_dir: str | Path | None = None) -> tuple[A
     _check_values(system, runs, spec.fixed)
     for _, c in spec.columns:
         comp, _, var = c.partition(".")
-        from .fmu import load_fmu
+        from ..engine.fmu import load_fmu
         if comp not in system.components or var not in load_fmu(system.components[comp].fmu).variables:
             raise UsageError(f"{spec.source}: outputs.columns: unknown variable {c!r}")
     record = None

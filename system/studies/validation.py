@@ -17,7 +17,6 @@ swap runs; it does not write the page unless ``--doc`` is given.
 """
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import sys
@@ -26,12 +25,13 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..components import plenum as plm
-from ..components import terrain as ter
-from ..components.electrical import ElectricalParams
-from ..components.plenum import PlenumParams, QuasiStaticPlenum
-from ..components.propeller import PropellerParams, shaft_power
-from ..components.terrain import Terrain, TerrainParams
+from ...components import plenum as plm
+from ...components import terrain as ter
+from ...components.electrical import ElectricalParams
+from ...components.plenum import PlenumParams, QuasiStaticPlenum
+from ...components.propeller import PropellerParams, shaft_power
+from ...components.terrain import Terrain, TerrainParams
+from ..vehicle.scenario import plain_system
 
 __all__ = ["TERRAINS", "register", "validate", "run_fmu_series", "slip_sweep", "delta_sweep",
            "cushion_table", "render_claims_table", "cmd_validate", "swap_study", "steady_run"]
@@ -59,7 +59,7 @@ TERRAIN_INPUTS = ("x", "z", "z_dot", "slip", "v", "F_cushion", "v_track")
 # single-FMU runs
 # ----------------------------------------------------------------------------------------
 def fmu_path(name: str, build_dir=None) -> Path:
-    from .default_system import ensure_fmus
+    from ...fmus.build import ensure_fmus
     return ensure_fmus((name,), build_dir)[name]
 
 
@@ -69,11 +69,11 @@ def run_fmu_series(fmu: Path, parameters: Mapping[str, Any], input_names: Sequen
     """Run one FMU on an input series: set u_k, read y_k, doStep to t_{k+1}.
 
     The FMI twin of :func:`heactv.components._subsystem.simulate` (same convention), with
-    :class:`heactv.system.fmu.Instance` (never fmpy's freeInstance on our FMUs).
+    :class:`heactv.system.engine.fmu.Instance` (never fmpy's freeInstance on our FMUs).
     """
-    from .fmu import Instance, load_fmu
+    from ..engine.fmu import Instance, load_fmu
     f = load_fmu(fmu)
-    inst = Instance(f, instance, debug_logging=False)
+    inst = Instance(f, instance)
     try:
         inst.setup_experiment(float(times[0]))
         inst.enter_initialization_mode()
@@ -252,16 +252,9 @@ STEADY_COLUMNS = ("vehicle.x", "vehicle.v", "vehicle.z", "vehicle.load_ratio", "
                   "electrical.v_oc", "plenum.P_fan_electric", "plenum.p_cushion", "plenum.F_lift")
 
 
-def plain_system(build_dir=None):
-    from .default_system import default_system
-    if "estimation" in inspect.signature(default_system).parameters:
-        return default_system(build_dir, estimation=False)
-    return default_system(build_dir)  # pragma: no cover
-
-
 def steady_run(W: float, v_kmh: float, *, fast: bool, build_dir=None, system=None) -> dict[str, float]:
     """Mean values on firm ground after the speed ramp (plain default system)."""
-    from .master import Master
+    from ..engine.run import RunOptions, run
     s = (system or plain_system(build_dir)).copy()
     s.set("vehicle.W", W)
     s.set("controller.v_target", v_kmh / 3.6)
@@ -272,8 +265,9 @@ def steady_run(W: float, v_kmh: float, *, fast: bool, build_dir=None, system=Non
     s.set("controller.ramp_rate", ramp)
     t_steady = v_kmh / 3.6 / ramp + 1.0
     stop = math.ceil(t_steady) + (1.0 if fast else 6.0)
-    m = Master(s, step=s.step, stop_time=stop, record=list(STEADY_COLUMNS), iterate_loops=False)
-    res = m.run()
+    experiment = s.experiment.replace(stop_time=stop)
+    experiment.stop_condition = None   # steady values over a fixed window
+    res = run(s, experiment, RunOptions(record=list(STEADY_COLUMNS)))
     c = {k: np.asarray(res.column(k), float) for k in ("time", *STEADY_COLUMNS)}
     win = c["time"] >= t_steady
     if win.sum() < 5:
@@ -284,7 +278,7 @@ def steady_run(W: float, v_kmh: float, *, fast: bool, build_dir=None, system=Non
     mean["max_z"] = float(np.max(c["vehicle.z"][win]))
     mean["max_z_run"] = float(np.max(c["vehicle.z"]))
     mean["status"] = res.status
-    mean["window_s"] = float(np.sum(win) * s.step)
+    mean["window_s"] = float(np.sum(win) * s.experiment.step)
     ep = ElectricalParams()
     E_pack = ep.capacity_C * 0.5 * (ep.v_oc_empty + ep.v_oc_full)      # J, SOC 1 -> 0
     mean["E_pack_Wh"] = E_pack / 3600.0
@@ -297,19 +291,22 @@ def steady_run(W: float, v_kmh: float, *, fast: bool, build_dir=None, system=Non
 # swaps (heactv compare's checks + the default summary)
 # ----------------------------------------------------------------------------------------
 def _run_summary(system, stop_time=None) -> dict[str, Any]:
-    from .default_system import summarize
-    from .master import Master
-    m = Master(system, step=system.step, stop_time=stop_time,
-               stop_condition=None if stop_time else system.metadata.get("stop_condition"),
-               iterate_loops=bool(system.metadata.get("iterate_loops", False)))
-    res = m.run()
+    """The summary of a run of ``system``'s own experiment (to ``stop_time`` without its stop
+    condition when given)."""
+    from ..engine.run import run
+    from ..vehicle.summary import summarize
+    experiment = system.experiment
+    if stop_time:
+        experiment = experiment.replace(stop_time=stop_time)
+        experiment.stop_condition = None
+    res = run(system, experiment)
     cols = {k: res.column(k) for k in res.columns}
     return summarize(cols, res.status, res.steps)
 
 
 def swap_variants(build_dir=None) -> dict[str, Callable]:
-    from .cli import check_replacement
-    from .default_system import ensure_fmus
+    from ..engine.checks import check_replacement
+    from ...fmus.build import ensure_fmus
 
     def law(s):
         s.set("terrain.traction_law", 1)
@@ -328,7 +325,7 @@ def swap_variants(build_dir=None) -> dict[str, Callable]:
         s.components["plenum"].fmu = Path(p)
         # the quasi-static cushion feeds plate_gap_rate through to F_lift, and the vehicle
         # F_lift through to plate_gap_rate: an algebraic loop the master iterates
-        s.metadata["iterate_loops"] = True
+        s.experiment.iterate_loops = True
 
     return {"terrain: Janosi-Hanamoto (traction_law = 1)": law,
             "terrain: Sepang instead of Sarawak": sepang,
@@ -791,7 +788,7 @@ def validate(fast: bool = False, build_dir=None, log=print) -> dict[str, Any]:
             log(f"validate: co-simulation {key} kN at {v} km/h")
             steady[f"{key}@{v}"] = steady_run(W, v, fast=fast, build_dir=build_dir, system=system)
     entries = claims(sl, ds, ds_sar, steady, pr)
-    res = {"fast": fast, "step_s": system.step, "claims": entries, "counts": verdict_counts(entries),
+    res = {"fast": fast, "step_s": system.experiment.step, "claims": entries, "counts": verdict_counts(entries),
            "slip_sweep": sl, "delta_sweep": ds, "delta_sweep_sarawak": ds_sar, "cushion": cu,
            "propeller": pr, "steady": steady,
            "fmu_checks": {"slip_sweep": sl["fmu_vs_component"], "delta_sweep": ds["fmu_vs_component"],
@@ -856,13 +853,11 @@ def cmd_validate(args) -> int:
 
 
 def register(subparsers) -> dict[str, Callable]:
-    """Add ``validate`` and ``accuracy`` to the CLI (called by heactv.system.cli)."""
-    from . import accuracy
+    """Add ``validate`` to the CLI (called by heactv.system.cli)."""
     p = subparsers.add_parser("validate", help="regenerate the validation against the papers")
     p.add_argument("--out", default=FIG_DIR, help=f"figure folder (default {FIG_DIR})")
     p.add_argument("--json", help="write the claims (one entry per claim) as JSON")
     p.add_argument("--doc", help=f"Markdown page to write (default {DOC} unless --fast)")
     p.add_argument("--fast", action="store_true", help="short co-simulations, no swap runs (CI)")
     p.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
-    accuracy.add_parser(subparsers)
-    return {"validate": cmd_validate, "accuracy": accuracy.cmd_accuracy}
+    return {"validate": cmd_validate}

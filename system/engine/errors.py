@@ -6,7 +6,7 @@ names the file, element, variable or value concerned.
 """
 from __future__ import annotations
 
-from ..components.errors import HeactvError
+from ...components.errors import HeactvError
 
 __all__ = ["SystemDescriptionError", "FMUFileError", "SimulationError", "UsageError",
            "ParameterValueError"]

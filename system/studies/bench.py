@@ -21,7 +21,7 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   (6 FMUs, truth-fed controller, Jacobi) and with the quasi-static plenum FMU (``plenum_qs``)
   in place of the dynamic one.
 * ``cosim_vs_monolithic_ratio``: our co-simulation wall time / the monolithic reference's
-  (:class:`heactv.system.monolithic.MonolithicSystem`), same horizon and output step.
+  (:class:`heactv.system.studies.monolithic.MonolithicSystem`), same horizon and output step.
 * ``pythonfmu_floor_us``: one fmi2SetReal/fmi2DoStep/fmi2GetReal per step of a heactv FMU
   with no state and no physics (built in a temporary folder), raw calls; with it
   ``realtime_bound_zero_physics``, the real-time factor 8 such FMUs (the default scenario's
@@ -30,7 +30,7 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   component's default; ``estimator_step_us_flow``: the same with the default system's
   sinkage_model 3 (the flow balance's update every sample).
 * ``sweep_speedup_2_workers``: a 16-run sweep (10 s runs) with 1 worker process vs 2 (wall time of
-  :func:`heactv.system.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
+  :func:`heactv.system.studies.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
   run_tasks starting its own cluster, worker start and FMU extraction included).  Target >= 1.7.
 """
 from __future__ import annotations
@@ -47,8 +47,10 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable
 
-from .errors import UsageError
-from .master import Master
+from ..engine.errors import UsageError
+from ..engine.master import Master
+from ..engine.run import RunOptions, run
+from ..vehicle.scenario import plain_system
 
 __all__ = ["run_bench", "register", "machine_info", "KEYS"]
 
@@ -78,14 +80,12 @@ def machine_info() -> dict[str, Any]:
             "platform": platform.platform(), "versions": vers}
 
 
-def _plain_system():
-    from .default_system import default_system
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            return default_system(estimation=False)
-        except TypeError:  # before the estimation option existed
-            return default_system()
+def _run_for(system, horizon: float, **experiment_changes: Any):
+    """A run of ``system``'s own experiment over ``horizon`` seconds (no stop condition), rows not
+    kept: the figures of record are the system's algorithm at its step."""
+    experiment = system.experiment.replace(stop_time=system.experiment.start_time + horizon, **experiment_changes)
+    experiment.stop_condition = None
+    return run(system, experiment, RunOptions(keep_in_memory=False))
 
 
 class _TimedMaster(Master):
@@ -114,7 +114,7 @@ class _BareMaster(Master):
             for i, v in enumerate(ins):
                 pin.values[i] = self.inputs_now[(n, v.name)]
             pout = inst.port([v.name for v in fmu.outputs])
-            calls.append((inst.component, inst._setReal, inst._doStep, inst._getReal, pin, pout))
+            calls.append((inst.component, inst.fmi2SetReal, inst.fmi2DoStep, inst.fmi2GetReal, pin, pout))
         h, start, n_steps = self.h, self.start, self.n_steps
         t0 = time.perf_counter()
         for k in range(n_steps):
@@ -146,15 +146,15 @@ class _SameCallsFloorMaster(Master):
             saved[inst.name] = (inst.set_port, inst.get_port, inst.do_step)
 
             def sp(port, time=None, inst=inst, f=inst.set_port):
-                calls.append((inst._setReal, inst.component, port.vrs, port.n, port.values))
+                calls.append((inst.fmi2SetReal, inst.component, port.vrs, port.n, port.values))
                 return f(port, time)
 
             def gp(port, time=None, inst=inst, f=inst.get_port):
-                calls.append((inst._getReal, inst.component, port.vrs, port.n, port.values))
+                calls.append((inst.fmi2GetReal, inst.component, port.vrs, port.n, port.values))
                 return f(port, time)
 
             def ds(t, h, inst=inst, f=inst.do_step):
-                calls.append((inst._doStep, inst.component, None, None, None))
+                calls.append((inst.fmi2DoStep, inst.component, None, None, None))
                 return f(t, h)
             inst.set_port, inst.get_port, inst.do_step = sp, gp, ds
         marks: list[int] = []
@@ -208,7 +208,7 @@ def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
     default sampling) also re-read the direct-feedthrough outputs after their inputs change,
     which the minimal floor does not do; their ``master_logic_ratio*`` compare them with the
     same calls made bare."""
-    Master(system, step=step, stop_time=10 * step, keep_in_memory=False).run()   # warm-up (imports, caches)
+    _run_for(system, 10 * step, step=step, algorithm="jacobi")   # warm-up (imports, caches)
     out: dict[str, Any] = {}
     for suffix, alg, sampling in OVERHEAD_MODES:
         ours, bare, same, unbatched = [], [], [], []
@@ -270,7 +270,7 @@ print(json.dumps({"loop_s": dt, "steps": n}))
 def bench_libcosim(system, step: float, n: int, repeats: int = 3) -> dict[str, Any]:
     """libcosim per step / ours on the same .ssp and step, ``n`` steps, best of ``repeats``
     alternated runs of each (both sides the least disturbed run)."""
-    from .ssp import export_ssp
+    from ..engine.ssp import export_ssp
     try:
         import libcosimpy  # noqa: F401
     except ImportError:
@@ -300,19 +300,18 @@ def bench_realtime(system, horizon: float) -> dict[str, Any]:
     its algorithm, Gauss-Seidel), at the default step, whole run (instantiate, initialize,
     step) after a short warm-up run; ``realtime_factor_plain_system``: the same for the 6-FMU
     plain system (truth-fed controller, Jacobi)."""
-    from .default_system import default_system, ensure_fmus
-    step = system.step or 0.01
+    from ..vehicle.scenario import default_system
+    from ...fmus.build import ensure_fmus
+    step = system.experiment.step or 0.01
     out: dict[str, Any] = {"realtime_horizon_s": horizon}
-    m = Master(system, step=step, stop_time=horizon, keep_in_memory=False)
-    r = m.run()
+    r = _run_for(system, horizon, step=step)
     out.update({"realtime_factor_plain_system": horizon / r.wall_time_s, "realtime_wall_plain_system_s": r.wall_time_s,
                 "dostep_share_plain_system": sum(r.dostep_time_s.values()) / r.wall_time_s,
                 "dostep_s_per_fmu_plain_system": {k: round(v, 4) for k, v in r.dostep_time_s.items()}})
     full = default_system(estimation=True)
     # warm-up like the plain system's (the FMUs' first import of filterpy is not a step cost)
-    Master(full, step=step, stop_time=10 * step, keep_in_memory=False).run()
-    r3 = Master(full, step=step, stop_time=horizon, keep_in_memory=False,
-                algorithm=full.metadata["algorithm"]).run()
+    _run_for(full, 10 * step, step=step)
+    r3 = _run_for(full, horizon, step=step)
     out.update({"realtime_factor": horizon / r3.wall_time_s, "realtime_wall_s": r3.wall_time_s,
                 "dostep_share": sum(r3.dostep_time_s.values()) / r3.wall_time_s,
                 "dostep_s_per_fmu": {k: round(v, 4) for k, v in r3.dostep_time_s.items()}})
@@ -320,7 +319,7 @@ def bench_realtime(system, horizon: float) -> dict[str, Any]:
         qs = system.copy()
         qs.components["plenum"].fmu = ensure_fmus(["plenum_qs"])["plenum_qs"]
         # its F_lift depends directly on plate_gap_rate: an algebraic loop with the vehicle
-        r2 = Master(qs, step=step, stop_time=horizon, keep_in_memory=False, iterate_loops=True).run()
+        r2 = _run_for(qs, horizon, step=step, iterate_loops=True)
         out["realtime_factor_quasi_static_plenum"] = horizon / r2.wall_time_s
     except Exception as exc:  # noqa: BLE001 - optional figure
         out["realtime_factor_quasi_static_plenum"] = None
@@ -369,9 +368,9 @@ def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dic
     (built here, in a child process), raw ctypes calls with preallocated buffers; and the
     real-time factor that ``n_fmus`` such FMUs would allow with a master costing nothing."""
     import shutil
-    from ..fmus.build import COMPONENTS
-    from .default_system import build_in_subprocess
-    from .fmu import Instance, load_fmu
+    from ...fmus.build import COMPONENTS
+    from ...fmus.build import build_in_subprocess
+    from ..engine.fmu import Instance, load_fmu
     with tempfile.TemporaryDirectory(prefix="heactv_bench_floor_") as tmp:
         comp = Path(tmp, "components")
         shutil.copytree(COMPONENTS, comp, ignore=shutil.ignore_patterns("__pycache__"))
@@ -379,13 +378,13 @@ def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dic
         shim = Path(tmp, "bench_pass_fmu.py")
         shim.write_text(_TRIVIAL_SHIM)
         path, = build_in_subprocess([shim], Path(tmp), components_dir=comp)
-        inst = Instance(load_fmu(path), "floor", debug_logging=False)
+        inst = Instance(load_fmu(path), "floor")
         try:
             inst.setup_experiment(0.0)
             inst.enter_initialization_mode()
             inst.exit_initialization_mode()
             pin, pout = inst.port(["u"]), inst.port(["y"])
-            setr, dostep, getr, c = inst._setReal, inst._doStep, inst._getReal, inst.component
+            setr, dostep, getr, c = inst.fmi2SetReal, inst.fmi2DoStep, inst.fmi2GetReal, inst.component
             best = math.inf
             for r in range(repeats):
                 t0 = time.perf_counter()
@@ -404,8 +403,8 @@ def bench_pythonfmu_floor(step: float, n: int, repeats: int, n_fmus: int) -> dic
 def bench_monolithic(system, horizon: float) -> dict[str, Any]:
     import numpy as np
     from .monolithic import MonolithicSystem
-    step = system.step or 0.01
-    r = Master(system, step=step, stop_time=horizon, keep_in_memory=False).run()
+    step = system.experiment.step or 0.01
+    r = _run_for(system, horizon, step=step)
     times = np.arange(0.0, horizon + 0.5 * step, step)
     t0 = time.perf_counter()
     from .accuracy import HOLDS
@@ -416,7 +415,7 @@ def bench_monolithic(system, horizon: float) -> dict[str, Any]:
 
 
 def bench_estimator(n: int) -> dict[str, Any]:
-    from ..components.estimator import Estimator
+    from ...components.estimator import Estimator
     out = {}
     for ftype, label in ((0, "ekf"), (1, "ukf")):
         try:
@@ -489,19 +488,19 @@ def bench_sweep(n_runs: int, stop_time: float) -> dict[str, Any]:
 
 def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     log = log or (lambda s: None)
-    system = _plain_system()
+    system = plain_system()
     out: dict[str, Any] = {"quick": quick, "machine": machine_info(), "system": "default_system(estimation=False)",
-                           "step_s": system.step}
+                           "step_s": system.experiment.step}
     n = 30 if quick else 200
     log("master overhead ...")
-    out.update(bench_overhead(system, system.step, n, 1 if quick else 3))
+    out.update(bench_overhead(system, system.experiment.step, n, 1 if quick else 3))
     log("libcosim ...")
-    out.update(bench_libcosim(system, system.step, n, 1 if quick else 3))
+    out.update(bench_libcosim(system, system.experiment.step, n, 1 if quick else 3))
     log("real-time factor ...")
     out.update(bench_realtime(system, 0.5 if quick else 5.0))
     log("pythonfmu floor ...")
     try:
-        out.update(bench_pythonfmu_floor(system.step, 200 if quick else 2000, 1 if quick else 5, 8))
+        out.update(bench_pythonfmu_floor(system.experiment.step, 200 if quick else 2000, 1 if quick else 5, 8))
     except Exception as exc:  # noqa: BLE001 - a supporting figure
         out["pythonfmu_floor_us"] = None
         out["pythonfmu_floor_note"] = " ".join(str(exc).split())[:300]

@@ -1,6 +1,6 @@
 """Error-controlled variable communication step (step doubling with rollback).
 
-:class:`AdaptiveMaster` is a :class:`~heactv.system.master.Master` whose stepping loop
+:class:`AdaptiveMaster` is a :class:`~heactv.system.engine.master.Master` whose stepping loop
 (:meth:`Master._run_loop`) is replaced; setup, initialization, exchange in feedthrough
 order, loop iteration, observers and failure handling are the Master's.
 
@@ -69,8 +69,8 @@ class AdaptiveMaster(Master):
         for name in ("step", "algorithm", "rates"):
             if name in kwargs:
                 raise UsageError(f"the adaptive master chooses its own step: {name!r} is not an option")
-        start = float(start_time if start_time is not None else system.start_time)
-        stop = float(stop_time if stop_time is not None else system.stop_time)
+        start = float(start_time if start_time is not None else system.experiment.start_time)
+        stop = float(stop_time if stop_time is not None else system.experiment.stop_time)
         slow = [n for n, c in system.components.items() if c.rate != 1]
         if slow:
             raise UsageError(f"the adaptive master does not do multi-rate stepping: components "
@@ -78,7 +78,7 @@ class AdaptiveMaster(Master):
         if not (math.isfinite(stop) and stop > start):
             raise UsageError(f"stop time {stop!r} must be greater than start time {start!r}")
         if kwargs.get("iterate_loops") is None:
-            kwargs["iterate_loops"] = bool(system.metadata.get("iterate_loops", False))
+            kwargs["iterate_loops"] = bool(system.experiment.iterate_loops)
         # one "base step" over the whole run: Master's fixed-step checks then always hold
         super().__init__(system, step=stop - start, stop_time=stop, start_time=start, algorithm="jacobi",
                          tolerance=loop_tolerance, **kwargs)

@@ -6,7 +6,7 @@ Reading (:func:`read_ssp`): a ``.ssp`` zip, its unpacked folder, or a ``.ssd`` f
 refused); parameter values come from ``ssd:ParameterBindings`` on the components
 (a ``.ssv`` file or inline ``ssv:ParameterValues``) and, with dotted names
 ``component.parameter``, on the system.  Every problem raises
-:class:`~heactv.system.errors.SystemDescriptionError` naming the file and element.
+:class:`~heactv.system.engine.errors.SystemDescriptionError` naming the file and element.
 
 Writing (:func:`export_ssp`): our dialect, which libcosim and ecos load (see docs/ssp.md):
 ``ssd:``/``ssc:``/``ssv:`` prefixes, ``version="1.0"``, every component's
@@ -18,14 +18,13 @@ annotation of type ``org.heactv.experiment``.
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
+import posixpath
 import threading
 import zipfile
 from pathlib import Path
 from typing import Any
 
-from .description import Component, Connection, System
+from .description import ALGORITHMS, OUTPUT_SAMPLINGS, Component, Connection, System
 from .errors import FMUFileError, SystemDescriptionError
 
 __all__ = ["read_ssp", "export_ssp", "SSD_NAME", "NS"]
@@ -43,7 +42,6 @@ ANNOTATION_TYPE = "org.heactv.experiment"
 
 _SCHEMAS: dict[str, Any] = {}
 _LOCK = threading.Lock()
-_TMP: list[str] = []
 
 
 def _schema(name: str):
@@ -77,42 +75,62 @@ def _parse(path: Path, schema: str, what: str, display: str | None = None):
     return tree
 
 
-def _unpack(path: Path) -> Path:
-    if not zipfile.is_zipfile(path):
-        raise SystemDescriptionError(f"{path}: not an SSP archive (not a zip file)")
-    tmp = Path(tempfile.mkdtemp(prefix="heactv_ssp_"))
-    _TMP.append(str(tmp))
+def _source_member(src: str | None) -> str | None:
+    """The archive member a ``source`` attribute names (as :func:`_inside` resolves it against
+    the archive's top folder), or None for a URL, an absolute path or one outside."""
+    if not src:
+        return None
+    if src.startswith("file:"):
+        src = src[5:].lstrip("/") if src.startswith("file:///") is False else src[7:]
+    if "://" in src or src.startswith(("/", "\\")):
+        return None
+    n = posixpath.normpath(src)
+    return None if n in (".", "..") or n.startswith("../") else n
+
+
+def _referenced_members(ssd: Path, names: set[str]) -> list[str]:
+    """The members of the archive that ``SystemStructure.ssd`` references: every ``source``
+    attribute (FMUs, .ssv, .ssm, .ssb files).  A malformed SSD references nothing (the
+    reader reports it)."""
+    from lxml import etree
     try:
-        with zipfile.ZipFile(path) as z:
-            names = z.namelist()
-            if SSD_NAME not in names:
-                first = min((i.header_offset for i in z.infolist()), default=0)
-                if first > 0:
-                    # the zip directory found at the end starts `first` bytes in: the file ends
-                    # with a zip of its own (a stored FMU), i.e. the SSP was cut off after it
-                    raise SystemDescriptionError(
-                        f"{path}: not an SSP archive: the file is truncated or corrupt (its last zip "
-                        f"directory belongs to an archive starting at byte {first}, e.g. a member FMU, "
-                        f"and lists no {SSD_NAME})")
-                raise SystemDescriptionError(f"{path}: the archive has no {SSD_NAME}")
-            root = tmp.resolve()
-            for n in names:
-                target = (tmp / n).resolve()
-                if os.path.isabs(n) or (target != root and root not in target.parents):
-                    raise SystemDescriptionError(f"{path}: archive member {n!r} points outside the archive")
-            z.extractall(tmp)
-    except zipfile.BadZipFile as exc:
-        raise SystemDescriptionError(f"{path}: not an SSP archive ({exc})") from None
-    return tmp
+        tree = etree.parse(str(ssd), etree.XMLParser(resolve_entities=False, no_network=True))
+    except (etree.XMLSyntaxError, OSError):
+        return []
+    out = []
+    for el in tree.iter():
+        if not isinstance(el.tag, str):
+            continue
+        n = _source_member(el.get("source"))
+        if n is not None and n in names and n != SSD_NAME and n not in out:
+            out.append(n)
+    return out
 
 
-import atexit  # noqa: E402
+def _fill(a, folder: Path) -> None:
+    """Extract ``SystemStructure.ssd`` and the members it references into ``folder``."""
+    path = a.path
+    if SSD_NAME not in a.members:
+        first = min((i.header_offset for i in a.infos), default=0)
+        if first > 0:
+            # the zip directory found at the end starts `first` bytes in: the file ends
+            # with a zip of its own (a stored FMU), i.e. the SSP was cut off after it
+            raise SystemDescriptionError(
+                f"{path}: not an SSP archive: the file is truncated or corrupt (its last zip "
+                f"directory belongs to an archive starting at byte {first}, e.g. a member FMU, "
+                f"and lists no {SSD_NAME})")
+        raise SystemDescriptionError(f"{path}: the archive has no {SSD_NAME}")
+    a.extract(folder, [SSD_NAME])
+    a.extract(folder, _referenced_members(folder / SSD_NAME, set(a.names)))
 
 
-@atexit.register
-def _cleanup() -> None:  # pragma: no cover
-    for d in _TMP:
-        shutil.rmtree(d, ignore_errors=True)
+def _unpack(path: Path) -> Path:
+    """The folder holding what the SSP archive ``path`` uses (``SystemStructure.ssd`` and the
+    files it references; nothing else), unpacked once per content into the cache
+    (``~/.cache/heactv/ssp/<sha256>/``) within the archive limits (:mod:`.archive`)."""
+    from . import archive
+    return archive.extract_cached(path, section="ssp", fill=_fill, check=lambda d: None,
+                                  error=SystemDescriptionError, kind="an SSP archive")[1]
 
 
 _SSV_TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String",
@@ -217,19 +235,14 @@ def read_ssp(path: str | os.PathLike, *, check_fmus: bool = True) -> System:
     de = top.find(_q("ssd", "DefaultExperiment"))
     if de is not None:
         if de.get("startTime") is not None:
-            system.start_time = float(de.get("startTime"))
+            system.experiment.start_time = float(de.get("startTime"))
         if de.get("stopTime") is not None:
-            system.stop_time = float(de.get("stopTime"))
+            system.experiment.stop_time = float(de.get("stopTime"))
     for ann in top.iter(_q("ssc", "Annotation")):
         if ann.get("type") == ANNOTATION_TYPE:
             for e in ann:
                 if isinstance(e.tag, str) and e.tag.endswith("Experiment"):
-                    if e.get("step"):
-                        system.step = float(e.get("step"))
-                    if e.get("stopCondition"):
-                        system.metadata["stop_condition"] = e.get("stopCondition")
-                    if e.get("iterateLoops"):
-                        system.metadata["iterate_loops"] = e.get("iterateLoops") == "true"
+                    _read_experiment_annotation(system, e, where)
     _check_experiment(system, where)
     elements = sysel.find(_q("ssd", "Elements"))
     comp_lines: dict[str, int] = {}
@@ -297,13 +310,68 @@ def read_ssp(path: str | os.PathLike, *, check_fmus: bool = True) -> System:
     return system
 
 
+#: the heactv experiment annotation: attribute -> (Experiment field, parser); docs/ssp.md
+def _annotation_number(text: str) -> float:
+    import math
+    v = float(text)
+    if not math.isfinite(v):
+        raise ValueError
+    return v
+
+
+def _annotation_choice(choices):
+    def parse(text: str) -> str:
+        if text not in choices:
+            raise ValueError
+        return text
+    parse.choices = choices
+    return parse
+
+
+def _annotation_bool(text: str) -> bool:
+    if text not in ("true", "false"):
+        raise ValueError
+    return text == "true"
+
+
+_EXPERIMENT_ATTRIBUTES = {
+    "step": ("step", _annotation_number, "a finite number"),
+    "stopCondition": ("stop_condition", str, "text"),
+    "iterateLoops": ("iterate_loops", _annotation_bool, "true or false"),
+    "algorithm": ("algorithm", _annotation_choice(ALGORITHMS), " or ".join(ALGORITHMS)),
+    "outputSampling": ("output_sampling", _annotation_choice(OUTPUT_SAMPLINGS), " or ".join(OUTPUT_SAMPLINGS)),
+    "tolerance": ("tolerance", _annotation_number, "a finite number"),
+}
+
+
+def _read_experiment_annotation(system: System, e, where: str) -> None:
+    """The ``<heactv:Experiment>`` attributes into ``system.experiment``, each checked, with the
+    file and line of a bad one."""
+    changes = {}
+    for attr, text in e.attrib.items():
+        attr = attr.split("}")[-1]
+        spec = _EXPERIMENT_ATTRIBUTES.get(attr)
+        if spec is None:
+            raise SystemDescriptionError(f"{where}:{e.sourceline}: experiment annotation: unknown attribute "
+                                         f"{attr!r} (known: {', '.join(_EXPERIMENT_ATTRIBUTES)})")
+        field_name, parse, expected = spec
+        try:
+            changes[field_name] = parse(text.strip())
+        except ValueError:
+            raise SystemDescriptionError(f"{where}:{e.sourceline}: experiment annotation: {attr}={text!r} "
+                                         f"is not {expected}") from None
+    system.experiment = system.experiment.replace(**changes)
+    if "iterate_loops" in changes:  # replace() skips only None; False is a value
+        system.experiment.iterate_loops = changes["iterate_loops"]
+
+
 def _check_experiment(system: System, where: str) -> None:
     """DefaultExperiment and the heactv annotation: stop > start, step > 0 dividing the
     run, a stop condition of the form ``component.variable OP value``."""
     import math
     from .errors import UsageError
     from .master import StopCondition
-    start, stop, step = system.start_time, system.stop_time, system.step
+    start, stop, step = system.experiment.start_time, system.experiment.stop_time, system.experiment.step
     if not (math.isfinite(start) and math.isfinite(stop) and stop > start):
         raise SystemDescriptionError(f"{where}: DefaultExperiment: stop time {stop!r} must be greater "
                                      f"than start time {start!r}")
@@ -311,11 +379,15 @@ def _check_experiment(system: System, where: str) -> None:
         if not (math.isfinite(step) and step > 0):
             raise SystemDescriptionError(f"{where}: experiment annotation: step size must be > 0, "
                                          f"got {step!r}")
+        try:
+            system.experiment.check(f"{where}: experiment annotation")
+        except UsageError as exc:
+            raise SystemDescriptionError(str(exc)) from None
         n = (stop - start) / step
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise SystemDescriptionError(f"{where}: experiment annotation: stop - start = "
                                          f"{stop - start!r} s is not a whole multiple of the step {step!r} s")
-    cond = system.metadata.get("stop_condition")
+    cond = system.experiment.stop_condition
     if cond is not None:
         try:
             StopCondition.parse(cond)
@@ -398,7 +470,7 @@ def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
     (libcosim's own format) is written beside the archive as well.
     """
     from lxml import etree
-    from .master import _convert
+    from .checks import convert_value
     from .fmu import load_fmu
 
     out = Path(path)
@@ -455,7 +527,7 @@ def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
             values = {}
             for pname, val in comp.parameters.items():
                 v = fmu.variables[pname]
-                val = _convert(val, v.type, f"{name}.{pname}")
+                val = convert_value(val, v.type, f"{name}.{pname}")
                 values[pname] = ("Integer" if v.type == "Enumeration" else v.type, val)
             pb = etree.SubElement(el, _q("ssd", "ParameterBindings"))
             if inline_parameters:
@@ -489,18 +561,22 @@ def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
                     if getattr(bu, "offset", 0.0) not in (0.0, None):
                         attrs["offset"] = repr(float(bu.offset))
             etree.SubElement(ue, _q("ssc", "BaseUnit"), **attrs)
-    etree.SubElement(top, _q("ssd", "DefaultExperiment"), startTime=repr(float(system.start_time)),
-                     stopTime=repr(float(system.stop_time)))
-    if system.step or system.metadata.get("stop_condition") or system.metadata.get("iterate_loops"):
-        anns = etree.SubElement(top, _q("ssd", "Annotations"))
-        ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
-        exp = etree.SubElement(ann, f"{{{HEACTV_NS}}}Experiment", nsmap={"heactv": HEACTV_NS})
-        if system.step:
-            exp.set("step", repr(float(system.step)))
-        if system.metadata.get("stop_condition"):
-            exp.set("stopCondition", str(system.metadata["stop_condition"]))
-        if system.metadata.get("iterate_loops"):
-            exp.set("iterateLoops", "true")
+    etree.SubElement(top, _q("ssd", "DefaultExperiment"), startTime=repr(float(system.experiment.start_time)),
+                     stopTime=repr(float(system.experiment.stop_time)))
+    # the whole experiment, so that `heactv run exported.ssp` runs what the exporter ran
+    ex = system.experiment
+    anns = etree.SubElement(top, _q("ssd", "Annotations"))
+    ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
+    exp = etree.SubElement(ann, f"{{{HEACTV_NS}}}Experiment", nsmap={"heactv": HEACTV_NS})
+    if ex.step:
+        exp.set("step", repr(float(ex.step)))
+    exp.set("algorithm", ex.algorithm)
+    exp.set("outputSampling", ex.output_sampling)
+    if ex.stop_condition:
+        exp.set("stopCondition", str(ex.stop_condition))
+    exp.set("iterateLoops", "true" if ex.iterate_loops else "false")
+    if ex.tolerance is not None:
+        exp.set("tolerance", repr(float(ex.tolerance)))
     ssd_bytes = etree.tostring(top, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     # validate what we write
     xsd = _schema("SystemStructureDescription.xsd")
@@ -527,17 +603,17 @@ def write_osp_config(system: System, path: Path, res_names: dict[Path, str] | No
     from .fmu import load_fmu
     ns = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
     root = etree.Element(f"{{{ns}}}OspSystemStructure", nsmap={None: ns}, version="0.1")
-    etree.SubElement(root, f"{{{ns}}}StartTime").text = repr(float(system.start_time))
-    if system.step:
-        etree.SubElement(root, f"{{{ns}}}BaseStepSize").text = repr(float(system.step))
+    etree.SubElement(root, f"{{{ns}}}StartTime").text = repr(float(system.experiment.start_time))
+    if system.experiment.step:
+        etree.SubElement(root, f"{{{ns}}}BaseStepSize").text = repr(float(system.experiment.step))
     etree.SubElement(root, f"{{{ns}}}Algorithm").text = "fixedStep"
     sims = etree.SubElement(root, f"{{{ns}}}Simulators")
     for name, comp in system.components.items():
         fmu = load_fmu(comp.fmu)
         src = os.path.relpath(Path(comp.fmu).resolve(), path.parent.resolve())
         s = etree.SubElement(sims, f"{{{ns}}}Simulator", name=name, source=src)
-        if comp.rate != 1 and system.step:
-            s.set("stepSize", repr(comp.rate * system.step))
+        if comp.rate != 1 and system.experiment.step:
+            s.set("stepSize", repr(comp.rate * system.experiment.step))
         if comp.parameters:
             iv = etree.SubElement(s, f"{{{ns}}}InitialValues")
             for pname, val in comp.parameters.items():

@@ -1,6 +1,6 @@
 """Monolithic reference: the same component equations as one ODE, integrated by scipy.
 
-No FMI is involved: the components of a :class:`~heactv.system.description.System` are
+No FMI is involved: the components of a :class:`~heactv.system.engine.description.System` are
 instantiated directly (``heactv.components``), their outputs are evaluated at every
 right-hand-side call in a *variable-level* direct-feedthrough schedule (repeated passes;
 a component-level order does not exist in the vehicle system, see
@@ -28,9 +28,9 @@ from typing import Mapping
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..components._subsystem import Subsystem
-from .description import System
-from .errors import SystemDescriptionError
+from ...components._subsystem import Subsystem
+from ..engine.description import System
+from ..engine.errors import SystemDescriptionError
 
 __all__ = ["MonolithicSystem"]
 
@@ -50,7 +50,7 @@ class MonolithicSystem:
     def __init__(self, system: System, models: Mapping[str, type] | None = None,
                  holds: Mapping[str, str] | None = None, hold_tol: float = 1e-12):
         if models is None:
-            from ..fmus.catalog import model_classes
+            from ...fmus.catalog import model_classes
             models = model_classes()
         self.system = system
         self.models: dict[str, Subsystem] = {}

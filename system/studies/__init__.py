@@ -1,0 +1,1 @@
+"""heactv.system.studies: validation, accuracy, estimation, bench, sweeps, the monolithic reference."""
