@@ -15,7 +15,7 @@ to 35 m where k_p and m_m are halved.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 from ...fmus.build import ensure_fmus
 from ..engine.description import Component, Experiment, System
@@ -162,16 +162,13 @@ def scenario_parameters(scenario: Mapping[str, Any] = SCENARIO) -> dict[str, dic
 
 def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
                           vehicle_params: Mapping[str, Any] | None = None,
-                          algorithm: str | None = None, step: float | None = None,
-                          order: Sequence[str] = STEP_ORDER) -> dict[str, dict[str, Any]]:
+                          algorithm: str | None = None, step: float | None = None) -> dict[str, dict[str, Any]]:
     """Parameters of the ``sensors`` and ``estimator`` components from ``scenario["estimation"]``.
 
     Shared quantities (sigmas, rates, accelerometer noise and bias random walk, t0, the
     sprocket radius of the vehicle) come from one place, so the estimator's models match
-    the sensors.  The estimator's ``input_delay`` and ``fan_cmd_lag`` follow ``algorithm``,
-    ``step`` (default: the scenario's) and the Gauss-Seidel ``order``
-    (:func:`heactv.system.vehicle.timing.estimator_timing`); in the default system's
-    :data:`STEP_ORDER` they are ``step`` and ``2`` for every algorithm.
+    the sensors.  The estimator's ``input_delay`` and ``fan_cmd_lag`` follow ``algorithm`` and
+    ``step`` (default: the scenario's; :func:`heactv.system.vehicle.timing.estimator_timing`).
     """
     from heactv.components.sensors import SOURCES
     from heactv.components.vehicle import VehicleParams
@@ -201,9 +198,8 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
         "sigma_a": sig["a_x"], "rate_v": rate["v"], "rate_omega": rate["omega_sprocket"],
         "rate_z": rate["z"], "q_bias": a_x_bias_q,
         "q_slip": float(est["q_slip"]), "q_z": float(est["q_z"]),
-        # when a sensor sample and a fan command reach the estimator (the next step under every
-        # algorithm in STEP_ORDER)
-        **estimator_timing(algorithm or scenario["algorithm"], float(step or scenario["step_s"]), order),
+        # when a sensor sample reaches the estimator: same step (Gauss-Seidel) or next (Jacobi)
+        **estimator_timing(algorithm or scenario["algorithm"], float(step or scenario["step_s"])),
         # the quasi-static load balance of the pressure input (sinkage_model 2) with the plant's
         # weight, cushion area, track geometry and base soil (only its m_m/k_p enters)
         **load_balance_parameters(scenario),
@@ -252,25 +248,22 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
 
     Its experiment is the scenario's (Gauss-Seidel at 10 ms, stop at ``vehicle.x >= 50``) with
     ``algorithm`` and ``step`` in place of the scenario's when given; the estimator's timing
-    parameters follow that experiment (:mod:`heactv.system.vehicle.timing`); in the component
-    order :data:`STEP_ORDER` they are the same for every algorithm and output sampling, so the
-    system exported to SSP is right in a master that runs it as Jacobi (libcosim, ecos).
+    parameters follow that experiment (:mod:`heactv.system.vehicle.timing`).
 
-    ``estimation=True`` (default): with the ``sensors`` and ``estimator`` FMUs, declared first
-    (:data:`STEP_ORDER`); the controller reads ``estimator.v_hat/slip_hat/z_hat`` and
-    ``sensors.p_cushion_meas/v_bus_meas`` (docs/architecture.md, docs/estimation.md).  The
-    sensors step at the base step; the estimator at the multiple of it equal to its period when
-    it is one (100 Hz at 10 ms: every step).  ``estimation=False``: the controller reads the
-    truth (:data:`COMPONENTS`).
+    ``estimation=True`` (default): with the ``sensors`` and ``estimator`` FMUs; the
+    controller reads ``estimator.v_hat/slip_hat/z_hat`` and ``sensors.p_cushion_meas/
+    v_bus_meas`` (docs/architecture.md, docs/estimation.md).  The sensors step at the base
+    step; the estimator at the multiple of it equal to its period when it is one (100 Hz at
+    10 ms: every step).  ``estimation=False``: the controller reads the truth.
 
     A connection of the table whose variable the built FMU does not offer is refused
     (FMUFileError); with ``strict=False`` it is left out with a warning (for trying out
     replacement FMUs that lack a variable).  The system has no algebraic loop (the
-    controller is digital: its commands are states).
+    controller samples v_bus).
     """
     import warnings
     from ..engine.fmu import load_fmu
-    names = STEP_ORDER if estimation else COMPONENTS
+    names = COMPONENTS + (ESTIMATION_COMPONENTS if estimation else ())
     fmus = ensure_fmus(names, build_dir, build=build)
     step = float(step if step is not None else scenario["step_s"])
     algorithm = algorithm or scenario["algorithm"]
@@ -280,7 +273,7 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     params = scenario_parameters(scenario)
     rates: dict[str, int] = {}
     if estimation:
-        params.update(estimation_parameters(scenario, params.get("vehicle"), algorithm, step, names))
+        params.update(estimation_parameters(scenario, params.get("vehicle"), algorithm, step))
         rates["estimator"] = _rate_multiple(params["estimator"]["rate"], step)
     for n in names:
         s.components[n] = Component(n, fmus[n], dict(params.get(n, {})), rate=rates.get(n, 1))
