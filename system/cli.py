@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..components.errors import HeactvError
+from .engine.run import isolate_option
 from .engine.errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 
 __all__ = ["main"]
@@ -56,16 +57,6 @@ def _positive_float(text: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return v
-
-
-def _isolate_list(text: str) -> str | list[str]:
-    """argparse type of --isolate: ``all`` or comma-separated component names."""
-    if text.strip() == "all":
-        return "all"
-    names = [n.strip() for n in text.split(",")]
-    if not all(names):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of components or 'all'")
-    return names
 
 
 def _parse_assignments(items: Sequence[str] | None, what: str) -> list[tuple[str, str]]:
@@ -381,6 +372,11 @@ def build_parser() -> argparse.ArgumentParser:
                        dest="output_sampling",
                        help="when outputs are read: consistent with the inputs just set (default), or "
                             "right after doStep (libcosim's and ecos' semantics)")
+        r.add_argument("--isolate", type=isolate_option, metavar="COMPONENT[,COMPONENT...]|all",
+                       help="run these components' FMUs each in a child process (crash and hang isolation; "
+                            "docs/isolation.md)")
+        r.add_argument("--step-timeout", type=_positive_float, dest="step_timeout", metavar="SECONDS",
+                       help="bound on every FMI call of an isolated FMU (needs --isolate)")
         r.add_argument("--fmi-log", nargs="*", metavar="CATEGORY", dest="fmi_log",
                        help="switch on FMI debug logging with these categories (each FMU must declare "
                             "them; none named: all it declares); default: only the status categories")
@@ -496,6 +492,8 @@ def console_main() -> None:  # pragma: no cover - the process exit itself
     list``, exit 134 after complete results; docs/fmus.md, "Teardown").
     """
     code = main()
+    from .engine import archive
+    archive.cleanup()   # this process's extraction folders (the content-addressed cache stays)
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()

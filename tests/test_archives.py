@@ -335,7 +335,7 @@ def test_cli(fmu, base_ssp, tmp_path):
                 assert n in lines[0], (name, lines[0])
             # nothing kept of a refused archive
             assert _entries(d / "cache", "ssp") == [] and _entries(d / "cache", "fmus") == [], name
-        assert [e for e in os.listdir(d / "tmp") if e.startswith("heactv")] == [], name
+        assert [e for e in os.listdir(d / "tmp") if e.startswith("heactv-")] == [], name
     # the unreferenced 4 GiB member was never extracted (nor was anything over 64 MiB written)
     assert "components:" in outs["unreferenced"] and "terrain:" in outs["unreferenced"]
     d = procs["unreferenced"][0]

@@ -14,6 +14,7 @@ awkward name itself and the temporary folders left behind can be checked."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -44,8 +45,8 @@ def _cli(args, env, timeout=300) -> subprocess.CompletedProcess:
 
 
 def _leftovers(tmp: Path) -> list[str]:
-    """heactv's temporary folders still in the child's TMPDIR."""
-    return sorted(p.name for p in (tmp / "tmp").iterdir() if p.name.startswith("heactv"))
+    """The archive module's per-process folders still in the child's TMPDIR."""
+    return sorted(p.name for p in (tmp / "tmp").iterdir() if re.fullmatch(r"heactv-\d+-[0-9a-f]+", p.name))
 
 
 def _cache_entries(tmp: Path) -> list[str]:

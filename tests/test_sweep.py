@@ -11,6 +11,7 @@ pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
 from heactv.components.errors import HeactvError
+from heactv.system.engine.errors import UsageError
 from heactv.system.studies.sweep import TaskFailure, expand, parse_spec, run_sweep, run_tasks, write_table
 
 #: per-run bookkeeping that legitimately differs between the serial and the cluster run
@@ -162,3 +163,18 @@ def test_cli_sweep(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[parameters]\n")
     assert main(["sweep", str(bad)]) == 2
+
+
+def test_isolated_sweep_equals_the_in_process_one(sweeps):
+    """`heactv sweep --isolate`: every run's chosen FMUs in child processes, the same rows."""
+    spec, serial, _ = sweeps
+    small = parse_spec(_spec(stop_time=0.2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = run_sweep(small, workers=0, progress=False)
+        isolated = run_sweep(small, workers=0, progress=False, isolate=["propeller", "plenum"], step_timeout=30.0)
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]  # noqa: E731
+    assert strip(isolated) == strip(plain)
+    assert [r["status"] for r in isolated].count("failed") == 1   # W = -5: refused, as in process
+    with pytest.raises(UsageError, match="unknown component 'nope'"):
+        run_sweep(small, workers=0, progress=False, isolate=["nope"])

@@ -223,7 +223,7 @@ class Archive:
     def _member_error(self, name: str, text: str) -> HeactvError:
         return self.error(f"{self.path}: member {name!r} {text}")
 
-    def _check(self, names: list[str]) -> list[zipfile.ZipInfo]:
+    def _check_members(self, names: list[str]) -> list[zipfile.ZipInfo]:
         lim = self.limits
         infos = []
         for n in names:
@@ -264,7 +264,7 @@ class Archive:
         may hold some of them."""
         dest = Path(dest)
         names = list(dict.fromkeys(names))
-        infos = self._check(names)
+        infos = self._check_members(names)
         root = os.path.realpath(dest)
         lim = self.limits
         for n, info in zip(names, infos):

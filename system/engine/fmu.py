@@ -367,7 +367,8 @@ class Instance:
         names = list(names)
         return RealPort(names, [self.var(n).vr for n in names])
 
-    def _check(self, what: str, status: int, time: float | None = None) -> None:
+    def check_status(self, what: str, status: int, time: float | None = None) -> None:
+        """Raise SimulationError (with the FMU's last log messages) for a status Discard or worse."""
         if status > 1:
             at = f" at t={time!r} s" if time is not None else ""
             raise SimulationError(f"FMU {self.name!r}: {what} returned {STATUS_NAMES[status]}{at}",
@@ -379,7 +380,7 @@ class Instance:
         try:
             fn(*args)
         except FMICallException as exc:
-            self._check(what, exc.status, time)
+            self.check_status(what, exc.status, time)
 
     # -- life cycle ---------------------------------------------------------------------
     def setup_experiment(self, start: float, stop: float | None = None, tolerance: float | None = None):
@@ -394,7 +395,7 @@ class Instance:
         self.worst_logged = 0
         self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
         if self.worst_logged >= 3:
-            self._check("fmi2ExitInitializationMode", self.worst_logged)
+            self.check_status("fmi2ExitInitializationMode", self.worst_logged)
 
     def terminate(self):
         self._call("fmi2Terminate", self.slave.terminate)
@@ -412,13 +413,13 @@ class Instance:
     def get_port(self, port: RealPort, time: float | None = None) -> Any:
         st = self.fmi2GetReal(self.component, port.vrs, port.n, port.values)
         if st > 1:
-            self._check(f"fmi2GetReal({', '.join(port.names)})", st, time)
+            self.check_status(f"fmi2GetReal({', '.join(port.names)})", st, time)
         return port.values
 
     def set_port(self, port: RealPort, time: float | None = None) -> None:
         st = self.fmi2SetReal(self.component, port.vrs, port.n, port.values)
         if st > 1:
-            self._check(f"fmi2SetReal({', '.join(port.names)})", st, time)
+            self.check_status(f"fmi2SetReal({', '.join(port.names)})", st, time)
 
     def do_step(self, t: float, h: float) -> int:
         """fmi2DoStep status (0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal).
@@ -449,7 +450,7 @@ class Instance:
             out = bool(val[0])
         else:
             return self.slave.getString([v.vr])[0].decode()
-        self._check(f"fmi2Get{v.type}({name})", st)
+        self.check_status(f"fmi2Get{v.type}({name})", st)
         return out
 
     def set(self, name: str, value: Any) -> None:
@@ -465,7 +466,7 @@ class Instance:
         else:
             self.slave.setString([v.vr], [str(value).encode()])
             return
-        self._check(f"fmi2Set{v.type}({name}={value!r})", st)
+        self.check_status(f"fmi2Set{v.type}({name}={value!r})", st)
 
     # -- FMU state ----------------------------------------------------------------------
     def get_state(self):
@@ -473,7 +474,7 @@ class Instance:
         try:
             return self.slave.getFMUstate()
         except FMICallException as exc:
-            self._check("fmi2GetFMUstate", exc.status)
+            self.check_status("fmi2GetFMUstate", exc.status)
 
     def set_state(self, state) -> None:
         self._call("fmi2SetFMUstate", self.slave.setFMUstate, state)
@@ -486,14 +487,14 @@ class Instance:
         try:
             return bytes(self.slave.serializeFMUstate(state))
         except FMICallException as exc:
-            self._check("fmi2SerializeFMUstate", exc.status)
+            self.check_status("fmi2SerializeFMUstate", exc.status)
 
     def deserialize_state(self, data: bytes):
         from fmpy.fmi1 import FMICallException
         try:
             return self.slave.deSerializeFMUstate(bytes(data))
         except FMICallException as exc:
-            self._check("fmi2DeSerializeFMUstate", exc.status)
+            self.check_status("fmi2DeSerializeFMUstate", exc.status)
 
 
 def is_finite_all(values, n: int) -> bool:

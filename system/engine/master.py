@@ -192,6 +192,13 @@ class Master:
         self.check_finite = check_finite
         self.fmi_log = fmi_log
         #: components whose FMU runs in a child process ("all": every one); docs/isolation.md
+        if isinstance(isolate, str) and isolate != "all":
+            raise UsageError(f"isolate must be 'all' or a list of component names, got {isolate!r}")
+        if isolate is not None and isolate != "all":
+            for n in isolate:
+                system.component(n)   # an unknown name: UsageError naming it
+        if step_timeout is not None and not (math.isfinite(step_timeout) and step_timeout > 0):
+            raise UsageError(f"step_timeout must be a finite number > 0 [s], got {step_timeout!r}")
         self.isolate = isolate
         self.step_timeout = step_timeout
         if output_sampling not in ("consistent", "after-step"):
@@ -575,7 +582,7 @@ class Master:
                             f"is invalid; valid range: {valid}", component=n, parameter=pname,
                             value=pval, valid=valid, time=self.start) from None
                     raise SimulationError(f"FMU {n!r}: fmi2ExitInitializationMode failed (invalid "
-                                          f"parameters?)", component=n, time=self.start,
+                                          f"parameters?): {exc}", component=n, time=self.start,
                                           detail=exc.detail, log=list(self.instances[n].log)) from None
             # step mode at t0: exchange again (outputs now reflect the parameters)
             self._stepping = self._plain
@@ -751,7 +758,7 @@ class Master:
                 for c, inst, _, getr, _, pout, _, _ in plan:
                     st = getr(inst.component, pout.vrs, pout.n, pout.values)
                     if st > 1:
-                        inst._check(f"fmi2GetReal({', '.join(pout.names)})", st, t1)
+                        inst.check_status(f"fmi2GetReal({', '.join(pout.names)})", st, t1)
                     got = pout.values[:pout.n]
                     if check and not math.isfinite(sum(got)):
                         self._not_finite(c, pout.names, got, t1)
@@ -765,7 +772,7 @@ class Master:
                         pin.values[:pin.n] = gather(flat)
                     st = setr(inst.component, pin.vrs, pin.n, pin.values)
                     if st > 1:
-                        inst._check(f"fmi2SetReal({', '.join(pin.names)})", st, t1)
+                        inst.check_status(f"fmi2SetReal({', '.join(pin.names)})", st, t1)
                 self._flat = flat
                 if sync:
                     self._sync_after_step()

@@ -15,7 +15,7 @@ from .description import Experiment, System
 from .errors import UsageError
 from .results import RunResult
 
-__all__ = ["RunOptions", "make_master", "run"]
+__all__ = ["RunOptions", "make_master", "run", "isolate_option"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,17 @@ class RunOptions:
     step_timeout: float | None = None
     flush_every: int = 1
     master_options: dict[str, Any] = field(default_factory=dict)
+
+
+def isolate_option(text: str) -> str | list[str]:
+    """``--isolate``'s value: ``"all"`` or comma-separated component names (argparse type)."""
+    import argparse
+    if text.strip() == "all":
+        return "all"
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of components or 'all'")
+    return names
 
 
 def make_master(system: System, experiment: Experiment | None = None, options: RunOptions | None = None):

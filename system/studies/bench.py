@@ -55,7 +55,7 @@ from ..vehicle.scenario import plain_system
 __all__ = ["run_bench", "register", "machine_info", "KEYS"]
 
 KEYS = ("master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor", "cosim_vs_monolithic_ratio",
-        "estimator_step_us", "sweep_speedup_2_workers")
+        "estimator_step_us", "sweep_speedup_2_workers", "isolated_call_us")
 TARGETS = {"master_overhead_ratio": ("<=", 1.25), "libcosim_speed_ratio": (">=", 1.5),
            "realtime_factor": (">=", 50.0), "sweep_speedup_2_workers": (">=", 1.7)}
 
@@ -414,6 +414,15 @@ def bench_monolithic(system, horizon: float) -> dict[str, Any]:
             "cosim_wall_s": r.wall_time_s, "monolithic_horizon_s": horizon}
 
 
+def bench_isolation(system, n: int, repeats: int) -> dict[str, Any]:
+    """``isolated_call_us``: one step's FMI calls (setReal, doStep, getReal) of the propeller FMU
+    through the child-process proxy (``--isolate``), beside the same calls in process."""
+    from ..engine.isolation import isolated_call_us
+    r = isolated_call_us(system.components["propeller"].fmu, step=system.experiment.step, n=n, repeats=repeats)
+    return {"isolated_call_us": r["isolated_call_us"], "in_process_call_us": r["in_process_call_us"],
+            "isolation_overhead_us": r["isolation_overhead_us"]}
+
+
 def bench_estimator(n: int) -> dict[str, Any]:
     from ...components.estimator import Estimator
     out = {}
@@ -510,6 +519,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     except Exception as exc:  # noqa: BLE001 - another engineer's module
         out["cosim_vs_monolithic_ratio"] = None
         out["monolithic_note"] = " ".join(str(exc).split())[:300]
+    log("isolated FMI call ...")
+    out.update(bench_isolation(system, 200 if quick else 2000, 1 if quick else 5))
     log("estimator ...")
     out.update(bench_estimator(50 if quick else 2000))
     log("sweep ...")

@@ -39,6 +39,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..engine.errors import SystemDescriptionError, UsageError
+from ..engine.run import isolate_option
 
 __all__ = ["run_tasks", "TaskFailure", "SweepSpec", "load_spec", "parse_spec", "expand",
            "run_one", "run_sweep", "write_table", "plot_sweep", "register", "STATS"]
@@ -426,7 +427,8 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
         experiment.stop_condition = cond
         if experiment.step is None:
             raise UsageError("no step size: give sweep.step (the system does not define one)")
-        res = run(system, experiment, RunOptions(record=task.get("record")))
+        res = run(system, experiment, RunOptions(record=task.get("record"), isolate=task.get("isolate"),
+                                                 step_timeout=task.get("step_timeout")))
         cols = {c: res.column(c) for c in res.columns}
         if task["summary"]:
             s = summarize(cols, res.status, res.steps)
@@ -508,9 +510,16 @@ def build_tasks(spec: SweepSpec, build_dir: str | Path | None = None) -> tuple[A
 
 
 def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
-              progress: Any = None, build_dir: str | Path | None = None) -> list[dict[str, Any]]:
-    """Run every run of ``spec``; one row (dict) per run, in run-id order."""
-    _, tasks = build_tasks(spec, build_dir)
+              progress: Any = None, build_dir: str | Path | None = None,
+              isolate: Sequence[str] | str | None = None, step_timeout: float | None = None) -> list[dict[str, Any]]:
+    """Run every run of ``spec``; one row (dict) per run, in run-id order.  ``isolate`` and
+    ``step_timeout``: crash and hang isolation of those components in every run."""
+    system, tasks = build_tasks(spec, build_dir)
+    if isolate not in (None, "all"):
+        for n in isolate:
+            system.component(n)
+    for task in tasks:
+        task.update(isolate=isolate, step_timeout=step_timeout)
     results = run_tasks(run_one, tasks, workers=workers, scheduler=scheduler, progress=progress)
     rows = []
     for task, r in zip(tasks, results):
@@ -592,8 +601,11 @@ def cmd_sweep(args) -> int:
     spec = load_spec(args.spec)
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
+    if args.step_timeout is not None and args.isolate is None:
+        raise UsageError("--step-timeout bounds the FMI calls of isolated FMUs: give --isolate too")
     rows = run_sweep(spec, workers=args.workers, scheduler=args.scheduler,
-                     progress=None if not args.quiet else False)
+                     progress=None if not args.quiet else False, isolate=args.isolate,
+                     step_timeout=args.step_timeout)
     out = Path(args.out)
     pq_path, csv_path = write_table(rows, out)
     outputs = list(spec.summary) + [f"{s}:{c}" for s, c in spec.columns]
@@ -616,4 +628,8 @@ def register(subparsers) -> dict[str, Callable]:
     g.add_argument("--scheduler", help="address of an existing dask scheduler, tcp://host:port")
     p.add_argument("--out", default="sweep", help="output folder (default ./sweep)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--isolate", type=isolate_option, metavar="COMPONENT[,COMPONENT...]|all",
+                   help="run these components' FMUs each in a child process in every run (docs/isolation.md)")
+    p.add_argument("--step-timeout", type=float, dest="step_timeout", metavar="SECONDS",
+                   help="bound on every FMI call of an isolated FMU (needs --isolate)")
     return {"sweep": cmd_sweep}
