@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 from ..components.errors import HeactvError
 from .engine.run import isolate_option
-from .engine.errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
+from .engine.errors import ParameterValueError, SimulationError, UsageError
 
 __all__ = ["main"]
 
@@ -425,15 +425,87 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("results", help="a result CSV of heactv run")
     pl.add_argument("--out", help="output folder (default: beside the CSV)")
 
-    from .studies import accuracy, bench, estimation, sweep, validation
-    for module in (estimation, validation, accuracy, sweep, bench):
-        COMMANDS.update(module.register(sub))
+    ev = sub.add_parser(
+        "evaluate-estimator",
+        help="Monte Carlo evaluation of the estimator (slip/sinkage RMSE, NEES, NIS)",
+        description="N closed-loop co-simulations of the default scenario with sensor seeds "
+                    "seed_base..seed_base+N-1 (the tuning seeds 1000-1009 are refused); filter vs raw "
+                    "vs moving-average RMSE, NEES/NIS against their 95 %% chi-square bands.")
+    ev.add_argument("--runs", type=int, default=20, help="number of Monte Carlo runs (default 20)")
+    ev.add_argument("--filter", choices=("ekf", "ukf"), default="ekf", help="the estimator's filter (default ekf)")
+    ev.add_argument("--out", metavar="DIR", help="write the figures (PNG) here")
+    ev.add_argument("--json", metavar="FILE", help="write the evaluation as JSON")
+    ev.add_argument("--distance", type=float, default=None, metavar="M",
+                    help="distance of each run [m] (default: the scenario's 50 m)")
+    ev.add_argument("--seed-base", type=int, default=0, metavar="K", help="first evaluation seed (default 0)")
+    ev.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
+    ev.add_argument("--tune", action="store_true",
+                    help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
+                         "tuning seeds")
+
+    va = sub.add_parser("validate", help="regenerate the validation against the papers")
+    va.add_argument("--out", help="figure folder (default docs/validation)")
+    va.add_argument("--json", help="write the claims (one entry per claim) as JSON")
+    va.add_argument("--doc", help="Markdown page to write (default docs/validation.md unless --fast)")
+    va.add_argument("--fast", action="store_true", help="short co-simulations, no swap runs (CI)")
+    va.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
+
+    ac = sub.add_parser("accuracy", help="co-simulation error against the monolithic reference")
+    ac.add_argument("--out", help="folder for the figure (default docs/accuracy)")
+    ac.add_argument("--json", help="write the results as JSON to this file")
+    ac.add_argument("--doc", help="Markdown page to write (default docs/accuracy.md unless --fast)")
+    ac.add_argument("--fast", action="store_true", help="short run (1 s, 4 steps) for CI")
+    ac.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
+
+    sw = sub.add_parser("sweep", help="parameter sweep on a dask.distributed cluster")
+    sw.add_argument("spec", help="SPEC.toml (see docs/performance.md, 'Sweeps')")
+    g = sw.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, help="LocalCluster worker processes (0: serial in-process; "
+                                               "default: the number of cores)")
+    g.add_argument("--scheduler", help="address of an existing dask scheduler, tcp://host:port")
+    sw.add_argument("--out", default="sweep", help="output folder (default ./sweep)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--isolate", type=isolate_option, metavar="COMPONENT[,COMPONENT...]|all",
+                    help="run these components' FMUs each in a child process in every run (docs/isolation.md)")
+    sw.add_argument("--step-timeout", type=float, dest="step_timeout", metavar="SECONDS",
+                    help="bound on every FMI call of an isolated FMU (needs --isolate)")
+
+    be = sub.add_parser("bench", help="speed ratios: master vs FMI floor, vs libcosim, real time, sweep")
+    be.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    be.add_argument("--quick", action="store_true", help="short runs (a smoke test, not for the record)")
     return p
+
+
+# the studies' commands: imported when run, so that parsing the command line stays cheap
+def cmd_evaluate_estimator(args) -> int:
+    from .studies.estimation import cmd_evaluate_estimator as command
+    return command(args)
+
+
+def cmd_validate(args) -> int:
+    from .studies.validation import cmd_validate as command
+    return command(args)
+
+
+def cmd_accuracy(args) -> int:
+    from .studies.accuracy import cmd_accuracy as command
+    return command(args)
+
+
+def cmd_sweep(args) -> int:
+    from .studies.sweep import cmd_sweep as command
+    return command(args)
+
+
+def cmd_bench(args) -> int:
+    from .studies.bench import cmd_bench as command
+    return command(args)
 
 
 COMMANDS = {"build-fmus": cmd_build_fmus, "inspect": cmd_inspect, "run": cmd_run,
             "export-ssp": cmd_export_ssp, "fmu-env": cmd_fmu_env, "compare": cmd_compare,
-            "plot": cmd_plot}
+            "plot": cmd_plot, "evaluate-estimator": cmd_evaluate_estimator, "validate": cmd_validate,
+            "accuracy": cmd_accuracy, "sweep": cmd_sweep, "bench": cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -25,7 +25,6 @@ import operator
 import re
 import sys
 import time as _time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence

@@ -27,14 +27,14 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..vehicle.scenario import plain_system
 
 __all__ = ["QUANTITIES", "STEPS", "FAST", "reference", "cosimulate", "errors",
-           "observed_order", "study", "write_doc", "cmd_accuracy", "register"]
+           "observed_order", "study", "write_doc", "cmd_accuracy"]
 
 #: compared outputs: column -> (label, unit, scale for the relative error)
 QUANTITIES: dict[str, tuple[str, str]] = {
@@ -343,15 +343,6 @@ def replace_adaptive_block(text: str, section: str) -> str:
     return text.replace(old, block)
 
 
-def register(sub) -> dict[str, Callable]:
-    """Add ``accuracy`` to the CLI (called by heactv.system.cli)."""
-    p = sub.add_parser("accuracy", help="co-simulation error against the monolithic reference")
-    p.add_argument("--out", default="docs/accuracy", help="folder for the figure (default docs/accuracy)")
-    p.add_argument("--json", help="write the results as JSON to this file")
-    p.add_argument("--doc", help=f"Markdown page to write (default {DOC} unless --fast)")
-    p.add_argument("--fast", action="store_true", help="short run (1 s, 4 steps) for CI")
-    p.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
-    return {"accuracy": cmd_accuracy}
 
 
 def cmd_accuracy(args) -> int:
@@ -359,7 +350,7 @@ def cmd_accuracy(args) -> int:
     res = study(fast=args.fast, build_dir=getattr(args, "build_dir", None),
                 log=lambda m: print(m, file=sys.stderr))
     res["fast"] = bool(args.fast)
-    fig = plot(res, Path(args.out))
+    fig = plot(res, Path(args.out or "docs/accuracy"))
     doc = args.doc or (None if args.fast else DOC)
     if doc:
         write_doc(res, Path(doc), fig)

@@ -43,7 +43,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import warnings
 from pathlib import Path
 from typing import Any, Callable
 
@@ -52,7 +51,7 @@ from ..engine.master import Master
 from ..engine.run import RunOptions, run
 from ..vehicle.scenario import plain_system
 
-__all__ = ["run_bench", "register", "machine_info", "KEYS"]
+__all__ = ["run_bench", "machine_info", "KEYS"]
 
 KEYS = ("master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor", "cosim_vs_monolithic_ratio",
         "estimator_step_us", "sweep_speedup_2_workers", "isolated_call_us")
@@ -537,10 +536,3 @@ def cmd_bench(args) -> int:
         Path(args.json).write_text(text + "\n")
     print(text)
     return 0
-
-
-def register(subparsers) -> dict[str, Callable]:
-    p = subparsers.add_parser("bench", help="speed ratios: master vs FMI floor, vs libcosim, real time, sweep")
-    p.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
-    p.add_argument("--quick", action="store_true", help="short runs (a smoke test, not for the record)")
-    return {"bench": cmd_bench}

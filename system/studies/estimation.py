@@ -42,7 +42,7 @@ import copy
 import json
 import math
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -50,7 +50,7 @@ from ..engine.errors import UsageError
 
 __all__ = ["TUNING_SEEDS", "T_SKIP", "MA_WINDOW_SLIP_S", "MA_WINDOW_Z_S", "make_params", "run_one",
            "run_all", "evaluate", "nees_band", "moving_average", "replay_estimator", "replay_scores",
-           "tuning_candidates", "tune", "register"]
+           "tuning_candidates", "tune"]
 
 #: seeds used to tune q_slip, q_z, the IMM and the moving-average windows (never used for evaluation)
 TUNING_SEEDS: tuple[int, ...] = tuple(range(1000, 1010))
@@ -624,24 +624,3 @@ def cmd_evaluate_estimator(args) -> int:
         Path(args.json).write_text(json.dumps(ev, indent=2) + "\n")
     print(_fmt_table(ev))
     return 0
-
-
-def register(subparsers) -> dict[str, Callable[[Any], int]]:
-    p = subparsers.add_parser(
-        "evaluate-estimator",
-        help="Monte Carlo evaluation of the estimator (slip/sinkage RMSE, NEES, NIS)",
-        description="N closed-loop co-simulations of the default scenario with sensor seeds "
-                    "seed_base..seed_base+N-1 (the tuning seeds 1000-1009 are refused); filter vs raw "
-                    "vs moving-average RMSE, NEES/NIS against their 95 %% chi-square bands.")
-    p.add_argument("--runs", type=int, default=20, help="number of Monte Carlo runs (default 20)")
-    p.add_argument("--filter", choices=("ekf", "ukf"), default="ekf")
-    p.add_argument("--out", metavar="DIR", help="write the figures (PNG) here")
-    p.add_argument("--json", metavar="FILE", help="write the evaluation as JSON")
-    p.add_argument("--distance", type=float, default=None, metavar="M",
-                   help="distance of each run [m] (default: the scenario's 50 m)")
-    p.add_argument("--seed-base", type=int, default=0, metavar="K", help="first evaluation seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="parallel workers (heactv.system.studies.sweep if present)")
-    p.add_argument("--tune", action="store_true",
-                   help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
-                        "tuning seeds")
-    return {"evaluate-estimator": cmd_evaluate_estimator}

@@ -39,10 +39,9 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..engine.errors import SystemDescriptionError, UsageError
-from ..engine.run import isolate_option
 
 __all__ = ["run_tasks", "TaskFailure", "SweepSpec", "load_spec", "parse_spec", "expand",
-           "run_one", "run_sweep", "write_table", "plot_sweep", "register", "STATS"]
+           "run_one", "run_sweep", "write_table", "plot_sweep", "STATS"]
 
 #: column statistics a SPEC may ask for: ``"max:vehicle.z"`` etc.
 STATS = ("final", "mean", "max", "min")
@@ -617,19 +616,3 @@ def cmd_sweep(args) -> int:
     print(f"sweep: {len(rows)} runs, {len(rows) - len(failed)} ok, {len(failed)} failed; "
           f"results {pq_path}, {csv_path}, figure {png}")
     return 1 if failed else 0
-
-
-def register(subparsers) -> dict[str, Callable]:
-    p = subparsers.add_parser("sweep", help="parameter sweep on a dask.distributed cluster")
-    p.add_argument("spec", help="SPEC.toml (see docs/performance.md, 'Sweeps')")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, help="LocalCluster worker processes (0: serial in-process; "
-                                               "default: the number of cores)")
-    g.add_argument("--scheduler", help="address of an existing dask scheduler, tcp://host:port")
-    p.add_argument("--out", default="sweep", help="output folder (default ./sweep)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--isolate", type=isolate_option, metavar="COMPONENT[,COMPONENT...]|all",
-                   help="run these components' FMUs each in a child process in every run (docs/isolation.md)")
-    p.add_argument("--step-timeout", type=float, dest="step_timeout", metavar="SECONDS",
-                   help="bound on every FMI call of an isolated FMU (needs --isolate)")
-    return {"sweep": cmd_sweep}

@@ -33,7 +33,7 @@ from ...components.propeller import PropellerParams, shaft_power
 from ...components.terrain import Terrain, TerrainParams
 from ..vehicle.scenario import plain_system
 
-__all__ = ["TERRAINS", "register", "validate", "run_fmu_series", "slip_sweep", "delta_sweep",
+__all__ = ["TERRAINS", "validate", "run_fmu_series", "slip_sweep", "delta_sweep",
            "cushion_table", "render_claims_table", "cmd_validate", "swap_study", "steady_run"]
 
 DOC = "docs/validation.md"
@@ -832,7 +832,7 @@ def json_payload(res: dict) -> dict:
 def cmd_validate(args) -> int:
     res = validate(fast=args.fast, build_dir=getattr(args, "build_dir", None),
                    log=lambda m: print(m, file=sys.stderr))
-    out = Path(args.out)
+    out = Path(args.out or FIG_DIR)
     figs = figures(res["slip_sweep"], res["delta_sweep"], res["delta_sweep_sarawak"], res["steady"], out,
                    suffix="_fast" if args.fast else "")
     doc = args.doc or (None if args.fast else DOC)
@@ -850,14 +850,3 @@ def cmd_validate(args) -> int:
     print(f"{len(res['claims'])} claims: {c['reproduced']} reproduced, {c['trend only']} trend only, "
           f"{c['not reproducible']} not reproducible")
     return 0
-
-
-def register(subparsers) -> dict[str, Callable]:
-    """Add ``validate`` to the CLI (called by heactv.system.cli)."""
-    p = subparsers.add_parser("validate", help="regenerate the validation against the papers")
-    p.add_argument("--out", default=FIG_DIR, help=f"figure folder (default {FIG_DIR})")
-    p.add_argument("--json", help="write the claims (one entry per claim) as JSON")
-    p.add_argument("--doc", help=f"Markdown page to write (default {DOC} unless --fast)")
-    p.add_argument("--fast", action="store_true", help="short co-simulations, no swap runs (CI)")
-    p.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
-    return {"validate": cmd_validate}
