@@ -89,3 +89,27 @@ def test_usage_errors(test_fmus):
         run_adaptive(s, tolerance=0.0, h_min=1e-3, h_max=0.1)
     with pytest.raises(UsageError, match="h_min"):
         run_adaptive(s, tolerance=1e-3, h_min=0.2, h_max=0.1)
+
+
+def test_a_forced_step_widened_to_the_remainder_ends_the_run(test_fmus, tmp_path):
+    """At h_min with the remainder just above it, the step widened to the remainder is accepted
+    (it cannot shrink further), not rejected for ever: run in a child process with a deadline,
+    since the old rule never returned."""
+    import json
+    import subprocess
+    import sys
+    from heactv.system.engine.ssp import export_ssp
+    ssp = export_ssp(oscillator_system(test_fmus, stop=1.0), tmp_path / "osc.ssp")
+    code = ("import json, sys, warnings; warnings.simplefilter('ignore')\n"
+            "from heactv.system.engine.adaptive import run_adaptive\n"
+            "from heactv.system.engine.ssp import read_ssp\n"
+            "r = run_adaptive(read_ssp(sys.argv[1]), tolerance=1e-12, h_min=0.3, h_max=0.45, h0=0.45)\n"
+            "print(json.dumps({'status': r.status, 'end': r.end_time, 'forced': r.adaptive['forced'],\n"
+            "                  'history': r.adaptive['history']}))\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(ssp)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["status"] == "completed" and out["end"] == 1.0
+    # 0.3 + 0.3 forced at h_min, then the remaining 0.4 (> h_min, < h_max) forced too
+    assert [round(h, 12) for _, h, _ in out["history"]] == [0.3, 0.3, 0.4]
+    assert out["forced"] == 3

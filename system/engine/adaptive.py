@@ -197,8 +197,15 @@ class AdaptiveMaster(Master):
             saved = (dict(self.published), dict(self.inputs_now))
             try:
                 while True:
+                    if self._interrupt:   # asked to stop while retrying: end at t, nothing half-stepped
+                        self._restore(states, *saved, t)
+                        res.status, res.reason = "interrupted", f"interrupted at t={t:g} s"
+                        return
                     rest = stop - t
                     h_try = min(h, rest)
+                    # at the floor: the step cannot shrink further, so it is accepted whatever its
+                    # error, also when it is widened to the remainder below
+                    at_floor = h_try <= self.h_min * (1 + 1e-9)
                     if rest - h_try < self.h_min and rest <= self.h_max:
                         h_try = rest              # do not leave a sliver before the stop time
                     err = self._attempt(t, h_try, states)
@@ -213,12 +220,13 @@ class AdaptiveMaster(Master):
                         continue
                     factor = self.grow if err == 0 else min(self.grow, max(self.shrink,
                                                                            self.safety * err ** -self.exponent))
-                    if err <= 1.0 or h_try <= self.h_min * (1 + 1e-9):
+                    if err <= 1.0 or at_floor:
                         if err > 1.0:
                             res.adaptive["forced"] += 1
                             if res.adaptive["forced"] == 1:
                                 warnings.warn(f"adaptive step: error {err:.3g} x tolerance at h_min = "
-                                              f"{self.h_min:g} s (t={t:g} s) accepted", stacklevel=2)
+                                              f"{self.h_min:g} s (t={t:g} s, step {h_try:g} s) accepted",
+                                              stacklevel=2)
                         self.history.append((t, h_try, err))
                         res.adaptive["accepted"] += 1
                         t = stop if h_try == rest else t + h_try
