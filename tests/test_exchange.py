@@ -7,16 +7,17 @@ import numpy as np
 import pytest
 
 from heactv.system.vehicle.scenario import default_system
+from heactv.system.engine.algorithms import AfterStepJacobi
 from heactv.system.engine.master import Master
 
 
 class _PerVariableMaster(Master):
     """The exchange one fmi2SetReal/fmi2GetReal per variable (the path before batching)."""
 
-    def _exchange_plan(self, due):
+    def exchange_plan(self, due):
         return None
 
-    def _component_ports(self):
+    def component_ports(self):
         return None
 
 
@@ -45,28 +46,30 @@ def test_batched_ports_are_used(system):
     seen = {}
 
     class _Spy(Master):
-        def _component_ports(self):
-            seen["ports"] = super()._component_ports()
+        def component_ports(self):
+            seen["ports"] = super().component_ports()
             return seen["ports"]
 
     _Spy(system, step=0.01, stop_time=0.05, algorithm="gauss-seidel", keep_in_memory=False,
          stop_condition=None).run()
     ports = seen["ports"]
     assert ports is not None and set(ports) == set(system.components)
-    n_in = sum(len(op_in[0][4]) for op_in, _ in ports.values() if op_in is not None)
+    n_in = sum(len(p.inputs.keys) for p in ports.values() if p.inputs is not None)
     assert n_in == len(system.connections), f"{n_in} batched inputs for {len(system.connections)} connections"
 
 
 def test_lean_after_step_loop_keeps_the_master_state(system):
-    """The lean after-step loop (Master._run_after_step) is the one used for plain Jacobi; run
+    """The lean after-step loop (algorithms.AfterStepJacobi) is the one used for plain Jacobi; run
     without observers it still leaves the published outputs, the inputs and the doStep counts
     exactly as the per-variable path does, also when stopped by a stop condition."""
     used = []
 
     class _Spy(Master):
-        def _run_after_step(self, *a):
-            used.append(True)
-            return super()._run_after_step(*a)
+        def stepping(self):
+            algorithm = super().stepping()
+            if isinstance(algorithm, AfterStepJacobi):
+                used.append(True)
+            return algorithm
 
     for cond in (None, "vehicle.x >= 0.5"):
         kw = dict(step=0.01, stop_time=2.0, keep_in_memory=False, output_sampling="after-step",

@@ -1,8 +1,9 @@
 """Error-controlled variable communication step (step doubling with rollback).
 
 :class:`AdaptiveMaster` is a :class:`~heactv.system.engine.master.Master` whose stepping loop
-(:meth:`Master._run_loop`) is replaced; setup, initialization, exchange in feedthrough
-order, loop iteration, observers and failure handling are the Master's.
+(:class:`AdaptiveStep`, the master's :meth:`~.master.Master.stepping`) is its own; setup,
+initialization, exchange in feedthrough order, loop iteration, observers and failure
+handling are the Master's.
 
 One macro-step from ``t`` with ``H`` (Jacobi), every FMU able to get/set its state::
 
@@ -33,10 +34,11 @@ from typing import Any, Sequence
 
 from .description import System, split_name
 from .errors import SimulationError, SystemDescriptionError, UsageError
+from .algorithms import SteppingAlgorithm
 from .master import Master
 from .results import RunResult
 
-__all__ = ["AdaptiveMaster", "run_adaptive"]
+__all__ = ["AdaptiveMaster", "AdaptiveStep", "run_adaptive"]
 
 
 
@@ -125,7 +127,7 @@ class AdaptiveMaster(Master):
 
     def _try_step(self, name: str, t: float, h: float) -> bool:
         """doStep; False on fmi2Discard, SimulationError on Error/Fatal."""
-        return self._do_step(name, t, h, discard_ok=True)
+        return self.do_step(name, t, h, discard_ok=True)
 
     def _step_all(self, t: float, h: float) -> bool:
         """One Jacobi step of every FMU from the inputs set at ``t``, then the exchange at
@@ -138,12 +140,12 @@ class AdaptiveMaster(Master):
             return False
         if self.loop_components:
             try:
-                self._step_loops(self.loop_components, t, h)
+                self.step_loops(self.loop_components, t, h)
             except SimulationError as exc:
                 if exc.detail == "Discard":
                     return False
                 raise
-        self._exchange(self.names, t + h)
+        self.exchange(self.names, t + h)
         return True
 
     def _restore(self, states, published, inputs_now, t: float) -> None:
@@ -182,7 +184,11 @@ class AdaptiveMaster(Master):
         return self._error(big, {k: self.published[k] for k in self.err_keys})
 
     # -- the loop ----------------------------------------------------------------------------
-    def _run_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
+    def stepping(self) -> "AdaptiveStep":
+        """The error-controlled step (the master's one stepping interface)."""
+        return AdaptiveStep()
+
+    def _adaptive_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
         res = self.result
         start, stop = self.start, self.stop
         res.status = "running"
@@ -191,7 +197,7 @@ class AdaptiveMaster(Master):
         t, h, k = start, self.h0, 0
         eps = 1e-12 * max(1.0, abs(stop))
         while True:
-            if self._communication_point(observers, rec_keys, t, k, t >= stop - eps):
+            if self.communication_point(observers, rec_keys, t, k, t >= stop - eps):
                 break
             states = {n: self.instances[n].get_state() for n in self.names}
             saved = (dict(self.published), dict(self.inputs_now))
@@ -245,6 +251,15 @@ class AdaptiveMaster(Master):
                     except Exception:  # pragma: no cover
                         pass
             k += 1
+
+
+class AdaptiveStep(SteppingAlgorithm):
+    """The error-controlled variable step of :class:`AdaptiveMaster` (the module doc)."""
+
+    name = "adaptive"
+
+    def run(self, m: AdaptiveMaster, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
+        m._adaptive_loop(observers, rec_keys)
 
 
 def run_adaptive(system: System, *, tolerance: float, h_min: float, h_max: float, h0: float | None = None,

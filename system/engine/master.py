@@ -33,6 +33,7 @@ from .checks import check_system, convert_value
 from .description import MAX_STEPS, System, split_name
 from .errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 from .fmu import STATUS_NAMES, Instance, load_system_fmus
+from .exchange import AfterStepOp, ComponentPorts, PortOp
 from .graph import gauss_seidel_order, port_graph, topo_sccs
 from .results import CsvObserver, MemoryObserver, RunResult
 
@@ -205,12 +206,12 @@ class Master:
         self.output_sampling = output_sampling
         self._interrupt = False
         self.instances: dict[str, Instance] = {}
-        #: batched exchange plans per set of due components (:meth:`_exchange_plan`); None
+        #: batched exchange plans per set of due components (:meth:`exchange_plan`); None
         #: until the instances exist
         self._plans: dict[frozenset, Any] | None = None
-        #: batched after-step ports (:meth:`_component_ports`); False: not built yet
+        #: batched after-step ports (:meth:`component_ports`); False: not built yet
         self._ports_after_step: Any = False
-        #: the lean after-step loop's flat list of the last outputs (:meth:`_run_after_step`)
+        #: the lean after-step loop's flat list of the last outputs (:class:`~.algorithms.AfterStepJacobi`)
         self._flat: list[float] | None = None
         self.result = RunResult(start_time=self.start, end_time=self.start)
 
@@ -304,7 +305,7 @@ class Master:
                                           component=name, time=self.start, log=list(inst.log)) from None
 
     # -- exchange ----------------------------------------------------------------------
-    def _exchange(self, due: Iterable[str], t: float) -> None:
+    def exchange(self, due: Iterable[str], t: float) -> None:
         """At communication point ``t`` for the components in ``due``: set their inputs from
         the published values and read (publish) their outputs, in feedthrough order."""
         if self.output_sampling == "after-step" and self._stepping:
@@ -312,23 +313,23 @@ class Master:
             comps = self.names if due is self.names else [c for c in self.names if c in set(due)]
             ports = self._ports_after_step
             if ports is False:
-                ports = self._ports_after_step = self._component_ports()
+                ports = self._ports_after_step = self.component_ports()
             if ports is None:
-                self._read_outputs(comps, t)
-                self._set_inputs(comps, t)
+                self.read_outputs(comps, t)
+                self.set_inputs(comps, t)
                 return
             for c in comps:   # batched: one fmi2GetReal per component, then one fmi2SetReal
-                self._run_plan(ports[c][1], t)
+                self.run_plan((ports[c].outputs,), t)
             for c in comps:
-                if ports[c][0] is not None:
-                    self._run_plan(ports[c][0], t)
+                if ports[c].inputs is not None:
+                    self.run_plan((ports[c].inputs,), t)
             return
         fdue = self._names_frozen if due is self.names else frozenset(due)
         plan = self._plans.get(fdue, False) if self._plans is not None else None
         if plan is False:
-            plan = self._plans[fdue] = self._exchange_plan(set(fdue))
+            plan = self._plans[fdue] = self.exchange_plan(set(fdue))
         if plan is not None:
-            self._run_plan(plan, t)
+            self.run_plan(plan, t)
             return
         due = set(fdue)
         pub = self.published
@@ -348,15 +349,15 @@ class Master:
                 else:
                     val = self.acc[key].get(t)
                     if self.check_finite and isinstance(val, float) and not math.isfinite(val):
-                        self._not_finite(c, [key[1]], [val], t)
+                        self.not_finite(c, [key[1]], [val], t)
                     pub[key] = val
 
-    def _exchange_plan(self, due: set[str]) -> list | None:
+    def exchange_plan(self, due: set[str]) -> list[PortOp] | None:
         """The exchange as few batched FMI calls: a topological order of the port graph
         (restricted to the components in ``due``) that groups the inputs/outputs of one
-        component into one ``fmi2SetReal``/``fmi2GetReal`` whenever the dependencies allow.
-        Ops ``(is_input, component, RealPort, itemgetter of the sources or keys, keys)``.  None (per-variable
-        path) with algebraic loops or non-Real variables."""
+        component into one ``fmi2SetReal``/``fmi2GetReal`` whenever the dependencies allow, as
+        :class:`~.exchange.PortOp`.  None (per-variable path) with algebraic loops or non-Real
+        variables."""
         if self.loops:
             return None
         nodes: list[tuple[str, str]] = []
@@ -413,13 +414,13 @@ class Master:
             inst = self.instances[c]
             port = inst.port([v for _, v in keys])
             # inputs: an itemgetter of the source keys (C-level gather from the published values)
-            plan.append((inp, c, port, operator.itemgetter(*[self.src_of[k] for k in keys]) if inp else keys,
-                         keys))
+            plan.append(PortOp(inp, c, port, operator.itemgetter(*[self.src_of[k] for k in keys]) if inp else keys,
+                               keys))
         return plan
 
-    def _component_ports(self) -> dict[str, tuple[list | None, list]] | None:
-        """Per component, the Gauss-Seidel exchange as two batched plan ops: its connected
-        inputs (one ``fmi2SetReal``; None if it has none) and all its outputs (one
+    def component_ports(self) -> dict[str, ComponentPorts] | None:
+        """Per component, the Gauss-Seidel exchange as two batched :class:`~.exchange.PortOp`: its
+        connected inputs (one ``fmi2SetReal``; None if it has none) and all its outputs (one
         ``fmi2GetReal``).  None (per-variable path) with algebraic loops or non-Real ports."""
         if self.loops:
             return None
@@ -431,14 +432,14 @@ class Master:
             if any(fmu.variables[k[1]].type != "Real" for k in in_keys + out_keys):
                 return None
             inst = self.instances[c]
-            op_in = [(True, c, inst.port([k[1] for k in in_keys]),
-                      operator.itemgetter(*[self.src_of[k] for k in in_keys]), in_keys)] if in_keys else None
-            op_out = [(False, c, inst.port([k[1] for k in out_keys]), out_keys, out_keys)]
-            out[c] = (op_in, op_out)
+            op_in = PortOp(True, c, inst.port([k[1] for k in in_keys]),
+                           operator.itemgetter(*[self.src_of[k] for k in in_keys]), in_keys) if in_keys else None
+            op_out = PortOp(False, c, inst.port([k[1] for k in out_keys]), out_keys, out_keys)
+            out[c] = ComponentPorts(op_in, op_out)
         return out
 
-    def _run_plan(self, plan: list, t: float) -> None:
-        """Run batched exchange ops (see :meth:`_exchange_plan`): the value moves are
+    def run_plan(self, plan: list[PortOp], t: float) -> None:
+        """Run batched exchange ops (see :meth:`exchange_plan`): the value moves are
         C-level (``operator.itemgetter``, ``dict.update``), and the finiteness of a whole
         port is checked through its sum (finite values whose sum overflows are then
         checked one by one)."""
@@ -460,10 +461,10 @@ class Master:
                 insts[c].get_port(port, t)
                 got = vals[:n]
                 if check and not math.isfinite(sum(got)):
-                    self._not_finite(c, [k[1] for k in keys], got, t)
+                    self.not_finite(c, [k[1] for k in keys], got, t)
                 pub.update(zip(keys, got))
 
-    def _do_step(self, name: str, t: float, h: float, *, discard_ok: bool = False) -> bool:
+    def do_step(self, name: str, t: float, h: float, *, discard_ok: bool = False) -> bool:
         """fmi2DoStep with timing and counting.  Error/Fatal (and Discard unless
         ``discard_ok``) raise SimulationError; returns False on an accepted Discard."""
         inst = self.instances[name]
@@ -477,7 +478,7 @@ class Master:
             self._step_failed(name, inst, st, t, h)
         return True
 
-    def _step_loops(self, comps: list[str], t: float, h: float) -> None:
+    def step_loops(self, comps: list[str], t: float, h: float) -> None:
         """Fixed-point iteration of the algebraic loops over one step.
 
         The loop inputs are guessed (the values at ``t``), the loop FMUs step, their outputs
@@ -493,7 +494,7 @@ class Master:
                 for k, v in guess.items():
                     self.acc[k].set(v, t)
                 for c in comps:
-                    self._do_step(c, t, h)
+                    self.do_step(c, t, h)
                 self.result.loop_iterations += 1
                 outs = {self.src_of[k]: self.acc[self.src_of[k]].get(t + h) for k in self.loop_inputs}
                 new = {k: outs[self.src_of[k]] for k in self.loop_inputs}
@@ -524,7 +525,7 @@ class Master:
         """Initialization-mode fixed point: exchange until the loop inputs settle."""
         for _ in range(self.max_iterations):
             before = {k: self.inputs_now.get(k) for k in self.loop_inputs}
-            self._exchange(self.names, t)
+            self.exchange(self.names, t)
             err = max((abs(self.inputs_now[k] - before[k]) / (1.0 + abs(self.inputs_now[k]))
                        if before[k] is not None else math.inf for k in self.loop_inputs), default=0.0)
             if err <= self.tolerance:
@@ -551,8 +552,8 @@ class Master:
                 observers.append(CsvObserver(self.out, self.record_names, self.flush_every))
                 res.csv_path = self.out
             self._instantiate()
-            self._plans: dict[frozenset, Any] = {}   # batched exchange plans (_exchange_plan)
-            self._ports_after_step = False           # batched after-step ports (_component_ports)
+            self._plans = {}                         # batched exchange plans (exchange_plan)
+            self._ports_after_step = False           # batched after-step ports (component_ports)
             self.input_keys = {k for k in self.acc if self.fmus[k[0]].variables[k[1]].causality == "input"}
             self.published: dict[tuple[str, str], Any] = {}
             self.inputs_now: dict[tuple[str, str], Any] = {}
@@ -567,7 +568,7 @@ class Master:
             if self.loops:
                 self._init_loops(self.start)
             else:
-                self._exchange(self.names, self.start)
+                self.exchange(self.names, self.start)
             for n in self.names:
                 try:
                     self.instances[n].exit_initialization_mode()
@@ -585,10 +586,10 @@ class Master:
                                           detail=exc.detail, log=list(self.instances[n].log)) from None
             # step mode at t0: exchange again (outputs now reflect the parameters)
             self._stepping = self._plain
-            self._exchange_all(self.start)
+            self.exchange_all(self.start)
             self._stepping = True
 
-            self._run_loop(observers, rec_keys)
+            self.stepping().run(self, observers, rec_keys)
         except SimulationError as exc:
             res.status, res.reason = "failed", str(exc)
             exc.result = res
@@ -606,75 +607,28 @@ class Master:
             res.wall_time_s = _time.perf_counter() - wall0
         return res
 
-    def _run_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
-        """The fixed-step loop: record, check stop time/condition/interrupt, step, exchange.
-        A subclass with another time-stepping scheme (heactv.system.engine.adaptive) overrides
-        this and reuses the rest of :meth:`run` (setup, initialization, failure handling)."""
-        res = self.result
-        order = gauss_seidel_order(self.system) if self.algorithm == "gauss-seidel" else self.names
-        h, start = self.h, self.start
-        ports = self._component_ports() if self.algorithm != "jacobi" else None
-        names = self.names
-        uniform = not self.loop_components and all(self.rates[n] == 1 for n in names)
+    def stepping(self):
+        """The time-stepping scheme of this run (:mod:`.algorithms`), one interface for all:
+        after-step Jacobi (the lean loop) for plain Jacobi with outputs sampled after doStep and
+        every component at the macro step, else Jacobi (multi-rate, loops) or Gauss-Seidel.
+        :class:`~.adaptive.AdaptiveMaster` gives its error-controlled step instead."""
+        from .algorithms import AfterStepJacobi, GaussSeidel, Jacobi
+        uniform = not self.loop_components and all(self.rates[n] == 1 for n in self.names)
         if self.algorithm == "jacobi" and self._plain and uniform and not self.loops:
-            lean = self._after_step_plan()
-            if lean is not None:
-                self._run_after_step(lean, observers, rec_keys)
-                return
-        res.status = "running"
-        k = 0
-        while True:
-            t = start + k * h
-            if self._communication_point(observers, rec_keys, t, k, k >= self.n_steps):
-                break
-            if self.algorithm == "jacobi" and uniform:
-                # every component at the macro step, no algebraic loop: the common case
-                for n in names:
-                    self._do_step(n, t, h)
-                self._exchange(names, start + (k + 1) * h)
-            elif self.algorithm == "jacobi":
-                due = [n for n in self.names if k % self.rates[n] == 0]
-                loop_due = [n for n in due if n in self.loop_components]
-                for n in due:
-                    if n not in self.loop_components:
-                        self._do_step(n, t, self.rates[n] * h)
-                if loop_due:
-                    self._step_loops(loop_due, t, h)
-                t1 = start + (k + 1) * h
-                self._exchange([n for n in self.names if (k + 1) % self.rates[n] == 0], t1)
-            else:
-                t1 = start + (k + 1) * h
-                stepped_loop = False
-                for n in order:
-                    if ports is not None:
-                        # batched: one fmi2SetReal of the connected inputs, the step, one
-                        # fmi2GetReal of all outputs (same values as the per-variable path)
-                        op_in, op_out = ports[n]
-                        if op_in is not None:
-                            self._run_plan(op_in, t)
-                        self._do_step(n, t, h)
-                        self._run_plan(op_out, t1)
-                        continue
-                    if n in self.loop_components:
-                        if not stepped_loop:
-                            self._set_inputs(self.loop_components, t)
-                            self._step_loops(self.loop_components, t, h)
-                            stepped_loop = True
-                            self._read_outputs(self.loop_components, t1)
-                        continue
-                    self._set_inputs([n], t)
-                    self._do_step(n, t, h)
-                    self._read_outputs([n], t1)
-                self._exchange(self.names, t1)
-            k += 1
+            plan = self.after_step_plan()
+            if plan is not None:
+                return AfterStepJacobi(plan)
+        if self.algorithm == "gauss-seidel":
+            return GaussSeidel(gauss_seidel_order(self.system), self.component_ports())
+        return Jacobi()
 
-    def _communication_point(self, observers: list[Any], rec_keys: list[tuple[str, str]], t: float,
+    def communication_point(self, observers: list[Any], rec_keys: list[tuple[str, str]], t: float,
                              k: int, at_stop: bool) -> bool:
         """At communication point ``t`` (the ``k``-th): record, report progress, then True (with
         the result's status and reason set) if the run ends here: stop time reached (``at_stop``),
         stop condition met or interrupted.  Shared by every stepping loop."""
         res = self.result
-        self._record(observers, t, rec_keys)
+        self.record(observers, t, rec_keys)
         res.steps, res.end_time = k, t
         if self.progress is not None:
             self.progress(t, self.start, self.stop)
@@ -693,18 +647,17 @@ class Master:
             return True
         return False
 
-    def _after_step_plan(self) -> list | None:
-        """The plain Jacobi step (outputs sampled after doStep) as flat ops for
-        :meth:`_run_after_step`, one per component: ``(name, instance, its fmi2DoStep,
-        fmi2GetReal, fmi2SetReal, output RealPort, input RealPort or None, gather of the
-        input values from the step's flat output list or None)``.  None when a port is not
-        Real (then the batched path of :meth:`_exchange` is used)."""
-        ports = self._component_ports()
+    def after_step_plan(self) -> list[AfterStepOp] | None:
+        """The plain Jacobi step (outputs sampled after doStep) as one
+        :class:`~.exchange.AfterStepOp` per component, for
+        :class:`~.algorithms.AfterStepJacobi`.  None when a port is not Real (then the batched
+        path of :meth:`exchange` is used)."""
+        ports = self.component_ports()
         if ports is None:
             return None
         slot: dict[tuple[str, str], int] = {}
         for c in self.names:
-            for key in ports[c][1][0][4]:
+            for key in ports[c].outputs.keys:
                 slot[key] = len(slot)
         self._after_step_out_keys = list(slot)
         self._after_step_in_keys = []
@@ -714,88 +667,37 @@ class Master:
             op_in, op_out = ports[c]
             pin = gather = None
             if op_in is not None:
-                _, _, pin, _, in_keys = op_in[0]
-                gather = operator.itemgetter(*[slot[self.src_of[k]] for k in in_keys])
-                self._after_step_in_keys.extend(in_keys)
-            plan.append((c, inst, inst.fmi2DoStep, inst.fmi2GetReal, inst.fmi2SetReal, op_out[0][2], pin, gather))
+                pin = op_in.port
+                gather = operator.itemgetter(*[slot[self.src_of[k]] for k in op_in.keys])
+                self._after_step_in_keys.extend(op_in.keys)
+            plan.append(AfterStepOp(c, inst, inst.fmi2DoStep, inst.fmi2GetReal, inst.fmi2SetReal,
+                                    op_out.port, pin, gather))
         self._after_step_plan_cache = plan
         self._flat = None
         return plan
 
-    def _run_after_step(self, plan: list, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
-        """:meth:`_run_loop` for plain Jacobi with outputs sampled after doStep and every
-        component at the macro step (libcosim's semantics, the bench's figure of record):
-        per step and component one fmi2DoStep, then one fmi2GetReal of all outputs each,
-        then one fmi2SetReal of the connected inputs each, gathered from the step's flat
-        list of outputs.  The same calls and values as the batched :meth:`_exchange`
-        (tests/test_exchange.py); ``published``/``inputs_now`` are brought up to date
-        whenever something reads them (recording, a stop condition, the end of the run)."""
-        res = self.result
-        h, start = self.h, self.start
-        check = self.check_finite
-        sync = bool(observers) or self.stop_condition is not None
-        perf = _time.perf_counter
-        spent = [0.0] * len(plan)
-        count = [0] * len(plan)
-        res.status = "running"
-        k = 0
-        try:
-            while True:
-                t = start + k * h
-                if self._communication_point(observers, rec_keys, t, k, k >= self.n_steps):
-                    break
-                for i, (c, inst, dostep, _, _, _, _, _) in enumerate(plan):
-                    inst.worst_logged = 0
-                    t0 = perf()
-                    st = dostep(inst.component, t, h, 1)
-                    spent[i] += perf() - t0
-                    count[i] += 1
-                    if st:
-                        self._step_status(c, inst, st, t, h)
-                t1 = start + (k + 1) * h
-                flat: list[float] = []
-                for c, inst, _, getr, _, pout, _, _ in plan:
-                    st = getr(inst.component, pout.vrs, pout.n, pout.values)
-                    if st > 1:
-                        inst.check_status(f"fmi2GetReal({', '.join(pout.names)})", st, t1)
-                    got = pout.values[:pout.n]
-                    if check and not math.isfinite(sum(got)):
-                        self._not_finite(c, pout.names, got, t1)
-                    flat += got
-                for c, inst, _, _, setr, _, pin, gather in plan:
-                    if pin is None:
-                        continue
-                    if pin.n == 1:
-                        pin.values[0] = gather(flat)
-                    else:
-                        pin.values[:pin.n] = gather(flat)
-                    st = setr(inst.component, pin.vrs, pin.n, pin.values)
-                    if st > 1:
-                        inst.check_status(f"fmi2SetReal({', '.join(pin.names)})", st, t1)
-                self._flat = flat
-                if sync:
-                    self._sync_after_step()
-                k += 1
-        finally:
-            for i, op in enumerate(plan):
-                res.dostep_time_s[op[0]] += spent[i]
-                res.dosteps[op[0]] += count[i]
-            self._sync_after_step()
+    def after_step_outputs(self, flat: list[float], sync: bool) -> None:
+        """Keep the lean after-step loop's outputs of the step just taken (``flat``, in
+        :meth:`after_step_plan`'s order); with ``sync`` bring ``published``/``inputs_now`` up to date."""
+        self._flat = flat
+        if sync:
+            self.sync_after_step()
 
-    def _sync_after_step(self) -> None:
-        """``published`` and ``inputs_now`` from the last step of :meth:`_run_after_step`."""
+    def sync_after_step(self) -> None:
+        """``published`` and ``inputs_now`` from the last step of :class:`~.algorithms.AfterStepJacobi`."""
         flat = self._flat
         if flat is None:
             return
         self.published.update(zip(self._after_step_out_keys, flat))
         vals: list[float] = []
-        for _, _, _, _, _, _, pin, _ in self._after_step_plan_cache:
+        for op in self._after_step_plan_cache:
+            pin = op.in_port
             if pin is not None:
                 vals += pin.values[:pin.n]
         self.inputs_now.update(zip(self._after_step_in_keys, vals))
 
-    def _step_status(self, c: str, inst: Instance, st: int, t: float, h: float) -> None:
-        """A non-OK fmi2DoStep status of the lean loop (the raw call), as :meth:`_do_step` sees it
+    def step_status(self, c: str, inst: Instance, st: int, t: float, h: float) -> None:
+        """A non-OK fmi2DoStep status of the lean loop (the raw call), as :meth:`do_step` sees it
         through :meth:`Instance.do_step`: a Discard that logged Error/Fatal is that status."""
         if st == 2 and inst.worst_logged > 2:
             st = inst.worst_logged
@@ -809,7 +711,7 @@ class Master:
         raise SimulationError(f"FMU {c!r}: fmi2DoStep(t={t!r} s, h={h!r} s) returned {label}",
                               component=c, time=t, detail=label, log=list(inst.log))
 
-    def _not_finite(self, c: str, names: Sequence[str], values: Sequence[float], t: float) -> None:
+    def not_finite(self, c: str, names: Sequence[str], values: Sequence[float], t: float) -> None:
         """The one failure of a non-finite output: the first of ``names`` whose value is not finite
         (all values finite: their sum overflowed, nothing to report)."""
         for name, v in zip(names, values):
@@ -817,14 +719,14 @@ class Master:
                 raise SimulationError(f"FMU {c!r}: output {name} = {v!r} is not finite at t={t!r} s",
                                       component=c, time=t, detail=name, log=list(self.instances[c].log))
 
-    def _exchange_all(self, t: float) -> None:
+    def exchange_all(self, t: float) -> None:
         if self.loops:
             # step mode at t0 (no FMU state was restored): iterate the exchange to a fixed point
             self._init_loops(t)
         else:
-            self._exchange(self.names, t)
+            self.exchange(self.names, t)
 
-    def _set_inputs(self, comps: list[str], t: float) -> None:
+    def set_inputs(self, comps: list[str], t: float) -> None:
         for c in comps:
             for v in self.fmus[c].inputs:
                 key = (c, v.name)
@@ -834,13 +736,13 @@ class Master:
                     self.acc[key].set(val, t)
                     self.inputs_now[key] = val
 
-    def _read_outputs(self, comps: list[str], t: float) -> None:
+    def read_outputs(self, comps: list[str], t: float) -> None:
         for c in comps:
             for v in self.fmus[c].outputs:
                 key = (c, v.name)
                 val = self.acc[key].get(t)
                 if self.check_finite and isinstance(val, float) and not math.isfinite(val):
-                    self._not_finite(c, [v.name], [val], t)
+                    self.not_finite(c, [v.name], [val], t)
                 self.published[key] = val
 
     def _value(self, key: tuple[str, str]) -> Any:
@@ -853,7 +755,7 @@ class Master:
     def _values_dict(self, keys) -> dict[str, Any]:
         return {f"{c}.{v}": self._value((c, v)) for c, v in keys}
 
-    def _record(self, observers, t: float, keys) -> None:
+    def record(self, observers, t: float, keys) -> None:
         if not observers:
             return
         row = [self._value(k) for k in keys]

@@ -13,7 +13,7 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   sequence it makes in one step recorded and replayed raw: the cost of the master's own logic.
 * ``libcosim_speed_ratio``: libcosim's stepping time on the same .ssp and step divided by
   ours (best of 3 alternated runs each).  libcosim runs in a child process (it unloads FMUs); both are timed around the
-  stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master._run_loop`).
+  stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master.stepping`'s run).
   Target >= 1.5.
 * ``realtime_factor``: simulated time / wall time of the default scenario (the run of
   ``heactv run``: 8 FMUs with sensors and estimator, Gauss-Seidel) at the default step (whole
@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..engine.errors import UsageError
+from ..engine.algorithms import SteppingAlgorithm
 from ..engine.master import Master
 from ..engine.run import RunOptions, run
 from ..vehicle.scenario import plain_system
@@ -87,34 +88,43 @@ def _run_for(system, horizon: float, **experiment_changes: Any):
     return run(system, experiment, RunOptions(keep_in_memory=False))
 
 
-class _TimedMaster(Master):
-    """Our master with the stepping loop timed (setup and initialization excluded)."""
-    loop_time = 0.0
+class _Timed(SteppingAlgorithm):
+    """Another stepping scheme, timed on its master (setup and initialization excluded)."""
 
-    def _run_loop(self, observers, rec_keys):
+    def __init__(self, inner: SteppingAlgorithm):
+        self.inner = inner
+
+    def run(self, m, observers, rec_keys):
         t0 = time.perf_counter()
-        super()._run_loop(observers, rec_keys)
-        self.loop_time = time.perf_counter() - t0
+        self.inner.run(m, observers, rec_keys)
+        m.loop_time = time.perf_counter() - t0
 
 
-class _BareMaster(Master):
-    """Initialized exactly like our master, then the bare FMI floor instead of its loop:
-    per step and FMU one fmi2SetReal (connected inputs), fmi2DoStep, one fmi2GetReal
-    (all outputs), preallocated buffers, no transfer between the FMUs (inputs held)."""
+class _TimedMaster(Master):
+    """Our master with its stepping timed."""
     loop_time = 0.0
 
-    def _run_loop(self, observers, rec_keys):
+    def stepping(self):
+        return _Timed(super().stepping())
+
+
+class _BareFloor(SteppingAlgorithm):
+    """The bare FMI floor instead of the master's stepping: per step and FMU one fmi2SetReal
+    (connected inputs), fmi2DoStep, one fmi2GetReal (all outputs), preallocated buffers, no
+    transfer between the FMUs (inputs held)."""
+
+    def run(self, m, observers, rec_keys):
         calls = []
-        for n in self.names:
-            inst = self.instances[n]
-            fmu = self.fmus[n]
-            ins = [v for v in fmu.inputs if (n, v.name) in self.src_of]
+        for n in m.names:
+            inst = m.instances[n]
+            fmu = m.fmus[n]
+            ins = [v for v in fmu.inputs if (n, v.name) in m.src_of]
             pin = inst.port([v.name for v in ins])
             for i, v in enumerate(ins):
-                pin.values[i] = self.inputs_now[(n, v.name)]
+                pin.values[i] = m.inputs_now[(n, v.name)]
             pout = inst.port([v.name for v in fmu.outputs])
             calls.append((inst.component, inst.fmi2SetReal, inst.fmi2DoStep, inst.fmi2GetReal, pin, pout))
-        h, start, n_steps = self.h, self.start, self.n_steps
+        h, start, n_steps = m.h, m.start, m.n_steps
         t0 = time.perf_counter()
         for k in range(n_steps):
             t = start + k * h
@@ -122,26 +132,32 @@ class _BareMaster(Master):
                 setr(comp, pin.vrs, pin.n, pin.values)
                 dostep(comp, t, h, 1)
                 getr(comp, pout.vrs, pout.n, pout.values)
-        self.loop_time = time.perf_counter() - t0
-        self.result.status, self.result.steps = "completed", n_steps
+        m.loop_time = time.perf_counter() - t0
+        m.result.status, m.result.steps = "completed", n_steps
 
 
-class _SameCallsFloorMaster(Master):
-    """The FMI calls our loop makes in one step, recorded and replayed raw: the step's
-    fmi2SetReal/fmi2DoStep/fmi2GetReal sequence (with the re-reads of the direct-feedthrough
-    outputs after their inputs change, which the minimal floor of :class:`_BareMaster`
-    skips), same ports, no master logic.  Our loop / this = the master's own logic."""
+class _BareMaster(Master):
+    """Initialized exactly like our master, then the bare FMI floor (:class:`_BareFloor`)."""
     loop_time = 0.0
 
-    def _after_step_plan(self):
-        # record through the Instance methods: the batched after-step exchange makes the same
-        # calls in the same order as the lean loop, which calls the C functions directly
-        return None
+    def stepping(self):
+        return _BareFloor()
 
-    def _run_loop(self, observers, rec_keys):
+
+class _SameCallsFloor(SteppingAlgorithm):
+    """The FMI calls the master's stepping makes in one step, recorded (three steps of
+    ``inner``) and replayed raw: the step's fmi2SetReal/fmi2DoStep/fmi2GetReal sequence (with
+    the re-reads of the direct-feedthrough outputs after their inputs change, which the minimal
+    floor of :class:`_BareFloor` skips), same ports, no master logic.  Our loop / this = the
+    master's own logic."""
+
+    def __init__(self, inner: SteppingAlgorithm):
+        self.inner = inner
+
+    def run(self, m, observers, rec_keys):
         calls: list[Any] = []
         saved = {}
-        for inst in self.instances.values():
+        for inst in m.instances.values():
             saved[inst.name] = (inst.set_port, inst.get_port, inst.do_step)
 
             def sp(port, time=None, inst=inst, f=inst.set_port):
@@ -157,19 +173,19 @@ class _SameCallsFloorMaster(Master):
                 return f(t, h)
             inst.set_port, inst.get_port, inst.do_step = sp, gp, ds
         marks: list[int] = []
-        record = self._record
-        self._record = lambda obs, t, keys: (marks.append(len(calls)), record(obs, t, keys))
-        n_steps = self.n_steps
-        self.n_steps = 3   # the loop's own iterations 0, 1, 2; iteration 1 is the steady pattern
+        record = m.record
+        m.record = lambda obs, t, keys: (marks.append(len(calls)), record(obs, t, keys))
+        n_steps = m.n_steps
+        m.n_steps = 3   # the loop's own iterations 0, 1, 2; iteration 1 is the steady pattern
         try:
-            super()._run_loop(observers, rec_keys)
+            self.inner.run(m, observers, rec_keys)
         finally:
-            self.n_steps = n_steps
-            self._record = record
-            for inst in self.instances.values():
+            m.n_steps = n_steps
+            m.record = record
+            for inst in m.instances.values():
                 inst.set_port, inst.get_port, inst.do_step = saved[inst.name]
         step_calls = calls[marks[1]:marks[2]]
-        h, start = self.h, self.start
+        h, start = m.h, m.start
         t0 = time.perf_counter()
         for k in range(3, n_steps):
             t = start + k * h
@@ -178,16 +194,29 @@ class _SameCallsFloorMaster(Master):
                     fn(comp, t, h, 1)
                 else:
                     fn(comp, vrs, nv, vals)
-        self.loop_time = time.perf_counter() - t0
-        self.steps_timed = n_steps - 3
-        self.calls_per_step = len(step_calls)
-        self.result.status, self.result.steps = "completed", n_steps
+        m.loop_time = time.perf_counter() - t0
+        m.steps_timed = n_steps - 3
+        m.calls_per_step = len(step_calls)
+        m.result.status, m.result.steps = "completed", n_steps
+
+
+class _SameCallsFloorMaster(Master):
+    """Our master whose stepping is recorded and replayed raw (:class:`_SameCallsFloor`)."""
+    loop_time = 0.0
+
+    def after_step_plan(self):
+        # record through the Instance methods: the batched after-step exchange makes the same
+        # calls in the same order as the lean loop, which calls the C functions directly
+        return None
+
+    def stepping(self):
+        return _SameCallsFloor(super().stepping())
 
 
 class _UnbatchedMaster(_TimedMaster):
     """The master before the batched exchange (one fmi2Get/SetReal per variable)."""
 
-    def _exchange_plan(self, due):
+    def exchange_plan(self, due):
         return None
 
 
