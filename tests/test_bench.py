@@ -17,4 +17,5 @@ def test_bench_quick_json_keys(tmp_path):
         assert k in data, k
     assert {"cpu", "cores", "python", "versions"} <= set(data["machine"])
     assert set(data["targets"]) == {"master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor",
-                                    "sweep_speedup_2_workers"}
+                                    "sweep_speedup_2_workers", "startup_s", "estimator_step_us",
+                                    "gs_logic_ratio", "libcosim_whole_process_ratio"}

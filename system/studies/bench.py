@@ -50,14 +50,18 @@ from ..engine.errors import UsageError
 from ..engine.algorithms import SteppingAlgorithm
 from ..engine.master import Master
 from ..engine.run import RunOptions, run
-from ..vehicle.scenario import plain_system
+from ..vehicle.scenario import default_system, plain_system
 
 __all__ = ["run_bench", "machine_info", "KEYS"]
 
 KEYS = ("master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor", "cosim_vs_monolithic_ratio",
-        "estimator_step_us", "sweep_speedup_2_workers", "isolated_call_us")
-TARGETS = {"master_overhead_ratio": ("<=", 1.25), "libcosim_speed_ratio": (">=", 1.5),
-           "realtime_factor": (">=", 50.0), "sweep_speedup_2_workers": (">=", 1.7)}
+        "estimator_step_us", "sweep_speedup_2_workers", "isolated_call_us", "startup_s", "gs_logic_ratio",
+        "libcosim_whole_process_ratio")
+#: the targets of the issue "Speed" (docs/performance.md); adaptive_wall_ratio is not measured yet
+TARGETS = {"realtime_factor": (">=", 25.0), "startup_s": ("<=", 0.6), "estimator_step_us": ("<=", 150.0),
+           "gs_logic_ratio": ("<=", 1.10), "libcosim_whole_process_ratio": (">=", 2.0),
+           "sweep_speedup_2_workers": (">=", 1.8), "master_overhead_ratio": ("<=", 1.25),
+           "libcosim_speed_ratio": (">=", 1.5)}
 
 
 def machine_info() -> dict[str, Any]:
@@ -323,6 +327,58 @@ def bench_libcosim(system, step: float, n: int, repeats: int = 3) -> dict[str, A
             "ours_after_step_ms_all": [round(v * 1e3, 4) for v in ours]}
 
 
+def _whole_process_s(argv: list[str], repeats: int) -> float:
+    """The best wall time [s] of ``repeats`` runs of a child process (start-up included)."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=1800)
+        dt = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv[:4])}...: exit {proc.returncode}: {proc.stderr.strip()[-300:]}")
+        best = min(best, dt)
+    return best
+
+
+def bench_startup(repeats: int) -> dict[str, Any]:
+    """``startup_s``: ``heactv run --stop-time 0.01`` of the default scenario as a whole process
+    (best of ``repeats``; the FMUs built and their extractions cached by an untimed first run).
+    Beside it the import bound: a process that only imports what the eight FMUs import
+    (numpy, scipy.optimize for the terrain, filterpy for the estimator, whose filterpy.kalman
+    imports scipy.stats), which no start-up can go below while the FMUs run in-process."""
+    with tempfile.TemporaryDirectory(prefix="heactv_bench_") as tmp:
+        run = [sys.executable, "-m", "heactv.system.cli", "run", "--stop-time", "0.01", "--quiet",
+               "--out", str(Path(tmp) / "r.csv")]
+        _whole_process_s(run, 1)
+        imports = [sys.executable, "-c", "import numpy, scipy.optimize, filterpy.kalman"]
+        return {"startup_s": _whole_process_s(run, repeats), "startup_import_bound_s": _whole_process_s(imports, repeats),
+                "python_startup_s": _whole_process_s([sys.executable, "-c", "pass"], repeats)}
+
+
+def bench_whole_process_libcosim(system, horizon: float, step: float, repeats: int) -> dict[str, Any]:
+    """``libcosim_whole_process_ratio``: libcosim's whole process (import, load the exported .ssp,
+    ``horizon`` seconds at ``step``) / ours (``heactv run`` of the same .ssp with libcosim's
+    semantics: Jacobi, outputs sampled after doStep), best of ``repeats`` each."""
+    from ..engine.ssp import export_ssp
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        return {"libcosim_whole_process_ratio": None, "libcosim_note": "libcosimpy not installed"}
+    with tempfile.TemporaryDirectory(prefix="heactv_bench_") as tmp:
+        exported = system.copy()
+        exported.experiment = exported.experiment.replace(step=step, stop_time=horizon, algorithm="jacobi",
+                                                          output_sampling="after-step")
+        exported.experiment.stop_condition = None
+        ssp = export_ssp(exported, Path(tmp) / "bench.ssp")
+        n = int(round(horizon / step))
+        theirs = _whole_process_s([sys.executable, "-c", _CHILD, str(ssp), str(round(step * 1e9)), str(n - 1)],
+                                  repeats)
+        ours = _whole_process_s([sys.executable, "-m", "heactv.system.cli", "run", str(ssp), "--quiet",
+                                 "--out", str(Path(tmp) / "r.csv")], repeats)
+    return {"libcosim_whole_process_ratio": theirs / ours, "libcosim_whole_process_s": theirs,
+            "ours_whole_process_s": ours, "whole_process_horizon_s": horizon, "whole_process_step_s": step}
+
+
 def bench_realtime(system, horizon: float) -> dict[str, Any]:
     """``realtime_factor``: the default scenario as ``heactv run`` runs it (sensors, estimator,
     its algorithm, Gauss-Seidel), at the default step, whole run (instantiate, initialize,
@@ -547,12 +603,18 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     except Exception as exc:  # noqa: BLE001 - another engineer's module
         out["cosim_vs_monolithic_ratio"] = None
         out["monolithic_note"] = " ".join(str(exc).split())[:300]
+    log("start-up ...")
+    out.update(bench_startup(1 if quick else 3))
+    log("libcosim, whole process ...")
+    full = default_system()
+    out.update(bench_whole_process_libcosim(full, 0.5 if quick else 10.0, 0.005, 1 if quick else 3))
     log("isolated FMI call ...")
     out.update(bench_isolation(system, 200 if quick else 2000, 1 if quick else 5))
     log("estimator ...")
     out.update(bench_estimator(50 if quick else 2000))
     log("sweep ...")
     out.update(bench_sweep(4 if quick else 16, 0.1 if quick else 10.0))
+    out["gs_logic_ratio"] = out.get("master_logic_ratio_gauss_seidel")
     out["targets"] = {k: {"target": f"{op} {v:g}", "met": None if out.get(k) is None else
                           (out[k] <= v if op == "<=" else out[k] >= v)} for k, (op, v) in TARGETS.items()}
     return out
