@@ -104,6 +104,30 @@ class _Accessor:
             self.inst.set(self.name, value)
 
 
+class _Pacer:
+    """Real-time pacing: communication point ``t`` is not passed before wall time
+    ``wall0 + (t - t0) / factor``; one reached later than that is an overrun (its lateness
+    counted in :attr:`report`: ``overruns``, ``worst_lateness_s``, ``points``)."""
+
+    #: a lateness below this is the clock's and the scheduler's jitter, not an overrun [s]
+    JITTER = 1e-3
+
+    def __init__(self, factor: float, t0: float):
+        self.factor, self.t0 = factor, t0
+        self.wall0 = _time.perf_counter()
+        self.report = {"factor": factor, "points": 0, "overruns": 0, "worst_lateness_s": 0.0}
+
+    def wait_for(self, t: float) -> None:
+        due = self.wall0 + (t - self.t0) / self.factor
+        now = _time.perf_counter()
+        self.report["points"] += 1
+        if now < due:
+            _time.sleep(due - now)
+        elif now - due > self.JITTER:
+            self.report["overruns"] += 1
+            self.report["worst_lateness_s"] = max(self.report["worst_lateness_s"], now - due)
+
+
 class Master:
     """Run a :class:`~heactv.system.engine.description.System`.
 
@@ -132,6 +156,9 @@ class Master:
         Stop before ``stop_time`` when true, e.g. ``"vehicle.x >= 50"``.
     progress : callable(t, start, stop), optional
         Called after each step.
+    realtime : float, optional
+        Pace the run to the wall clock (simulated seconds per wall second; 1: real time) for
+        hardware- and human-in-the-loop use; ``result.realtime`` counts the overruns.
     """
 
     def __init__(self, system: System, *, step: float | None = None, stop_time: float | None = None,
@@ -143,6 +170,7 @@ class Master:
                  stop_condition: Any = None, progress: Callable[[float, float, float], None] | None = None,
                  check_finite: bool = True, fmi_log: Sequence[str] | None = None,
                  isolate: Sequence[str] | str | None = None, step_timeout: float | None = None,
+                 realtime: float | None = None,
                  output_sampling: str = "consistent"):
         self.system = system
         self.h = float(step if step is not None else (system.experiment.step if system.experiment.step else 0.0))
@@ -201,6 +229,11 @@ class Master:
             raise UsageError(f"step_timeout must be a finite number > 0 [s], got {step_timeout!r}")
         self.isolate = isolate
         self.step_timeout = step_timeout
+        if realtime is not None and not (math.isfinite(realtime) and realtime > 0):
+            raise UsageError(f"realtime factor must be a finite number > 0, got {realtime!r}")
+        #: pace the communication points to the wall clock: simulated time / wall time = realtime
+        self.realtime = realtime
+        self._pace: _Pacer | None = None
         if output_sampling not in ("consistent", "after-step"):
             raise UsageError(f"output_sampling must be 'consistent' or 'after-step', got {output_sampling!r}")
         self.output_sampling = output_sampling
@@ -628,6 +661,11 @@ class Master:
         the result's status and reason set) if the run ends here: stop time reached (``at_stop``),
         stop condition met or interrupted.  Shared by every stepping loop."""
         res = self.result
+        if self.realtime is not None:
+            if self._pace is None:   # the first communication point starts the clock
+                self._pace = _Pacer(self.realtime, t)
+                res.realtime = self._pace.report
+            self._pace.wait_for(t)
         self.record(observers, t, rec_keys)
         res.steps, res.end_time = k, t
         if self.progress is not None:

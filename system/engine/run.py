@@ -48,6 +48,8 @@ class RunOptions:
         Components whose FMU runs in a child process (crash and hang isolation).
     step_timeout : float, optional
         Bound [s] on every FMI call of an isolated FMU.
+    realtime : float, optional
+        Pace the communication points to the wall clock (simulated s per wall s; 1: real time).
     master_options : dict
         Further keyword arguments of the master class (e.g. the adaptive master's ``variables``).
     """
@@ -64,6 +66,7 @@ class RunOptions:
     check_finite: bool = True
     isolate: Sequence[str] | str | None = None
     step_timeout: float | None = None
+    realtime: float | None = None
     flush_every: int = 1
     master_options: dict[str, Any] = field(default_factory=dict)
 
@@ -97,6 +100,7 @@ def make_master(system: System, experiment: Experiment | None = None, options: R
                   keep_in_memory=opt.keep_in_memory, stop_condition=ex.stop_condition,
                   progress=opt.progress, iterate_loops=ex.iterate_loops, check_finite=opt.check_finite,
                   fmi_log=opt.fmi_log, isolate=opt.isolate, step_timeout=opt.step_timeout,
+                  realtime=opt.realtime,
                   max_iterations=opt.max_iterations, flush_every=opt.flush_every,
                   output_sampling=ex.output_sampling, **opt.master_options)
     if ex.algorithm == "adaptive":
