@@ -18,7 +18,7 @@ sensor has arrived and its ``*_valid`` input is 1)::
     encoder       omega_m = v / (r (1 - i))              R = sigma_omega^2  (r omega (1 - i) = v)
     ultrasonic    z_m     = z                            R = sigma_z^2
 
-(the cushion pressure is an input of the sinkage model 2, below, not a measurement update).
+(the cushion pressure is an input of the sinkage models 2 and 3, below, not a measurement update).
 
 With GNSS lost, ``v`` and ``i`` enter only through the encoder's ratio ``v / (1 - i)``
 while ``v`` drifts with the bias-corrupted accelerometer: the slip becomes unobservable
@@ -26,16 +26,19 @@ and ``slip_std`` grows.
 
 Sinkage.  The block ``[z, z_dot]`` is linear and decoupled from ``[v, i, b]`` (F, Q and the
 measurement Jacobians have no cross terms, P starts block-diagonal), so it can be estimated
-by its own filter without approximation.  ``sinkage_model = 0``: the block stays in the
-EKF/UKF with the single white-noise-acceleration model above.  ``sinkage_model = 1``
-(default): a filterpy ``IMMEstimator`` of two linear ``KalmanFilter`` on ``[z, z_dot]``, switching
+by its own filter without approximation.  ``sinkage_model`` (default 2; the default system,
+heactv.system.vehicle.scenario, uses 3):
+
+``0``: the block stays in the EKF/UKF with the single white-noise-acceleration model above.
+
+``1``: a filterpy ``IMMEstimator`` of two linear ``KalmanFilter`` on ``[z, z_dot]``, switching
 by a Markov chain per estimator period (``M[i, j]`` = P(model j at k+1 | model i at k))::
 
     quiet       z_{k+1} = z_k + w_k, Var w = q_z_quiet T;  z_dot_{k+1} = 0     (sinkage at rest)
     manoeuvre   z_{k+1} = z_k + T z_dot_k, z_dot_{k+1} = z_dot_k; Q = q_z_manoeuvre [T^3/3 T^2/2; T^2/2 T]
     M = [[p_stay_quiet, 1 - p_stay_quiet], [1 - p_stay_manoeuvre, p_stay_manoeuvre]]
 
-``sinkage_model = 2`` (default): the same IMM, its quiet model driven by the measured cushion
+``2`` (the parameter's default): the same IMM, its quiet model driven by the measured cushion
 pressure ``p_m`` through the quasi-static heave balance ``s G(z) = W - A_C p_m`` (soil stiffness
 scale ``s`` unknown, :func:`track_load_shape`), whose differential at constant ``s`` is the input
 (:func:`pressure_sinkage_increment`)::
@@ -47,8 +50,8 @@ pressure is invalid).  The cushion controller raises the pressure when the sinka
 the plant's sinkage follows the load within the heave time constant (~0.2 s), so the changes
 the cushion causes are explained instead of being absorbed by the random walk.
 
-``sinkage_model = 3`` (the default system's): model 2 plus the plenum's mass balance as a
-measurement of the sinkage rate every period (:meth:`Estimator._update_flow`)::
+``3`` (the default system's): model 2 plus the plenum's mass balance as a measurement of the
+sinkage rate every period (:meth:`Estimator._update_flow`)::
 
     m = (s_1 - s_0)/T - [Q_fan(p_bar, omega) - V/(n T) ln((p_1 + p_atm)/(p_0 + p_atm))] / A_C - b
       = z_dot - Q_leak(p_bar, h(H0 - z + s)) / A_C + v,   R = sigma_flow^2 + (sigma_flow_gap h'(g))^2
@@ -77,17 +80,44 @@ its last use.  Outputs: the estimates, their standard deviations ``sqrt(diag P)`
 normalised innovation squared ``NIS = y^2 / S`` of the last update of each measurement and
 the IMM's manoeuvre-model probability.
 
-The filter objects (all their arrays: x, P, F, Q, the priors/posteriors, K, y, S, and for the
-UKF the sigma points and weights; for the IMM mu, M, cbar, omega, likelihood, its combined
-estimates and every array of both sub-filters) are the extra state: :meth:`get_extra_state`
-deep-copies them, :meth:`set_extra_state` restores them exactly.
+What is saved (rollback).  Everything the next instant depends on is in one of two places, both
+deep-copied by the FMU's get/set FMU state:
+
+* the subsystem state ``x`` (:attr:`Estimator.states`, read and written by name): the outputs
+  (the estimates, their standard deviations, each NIS, the mode probability, and the flow
+  balance's bias, fan and plate models and the last command received), then the memory of the
+  filter between instants: the last instant, each sensor's last sample index, the last valid
+  pressure sample with its flag and instant, the command of two instants ago and the number of
+  commands received;
+* the extra state (:meth:`Estimator.get_extra_state`): the filter objects, i.e. every array of
+  the EKF/UKF (x, P, the priors and posteriors, K, y, S, and for the UKF the sigma points and
+  weights) and of the IMM (mu, M, cbar, omega, likelihood, its combined estimates and every array
+  of both sub-filters), the last gains and the initialisation flag; :meth:`set_extra_state`
+  restores them exactly.
+
+An instant's intermediate values (the mixing, the quadrature nodes, the flow measurement, the
+pressure increment) are local variables; the filter objects keep filterpy's own records of their
+last step (priors, posteriors, K, y, S), which are saved with them.  The instance keeps nothing
+else between calls but constants of the parameters, so a restored state gives bit-identical
+results, also in a new instance.
+
+Speed.  The filters are filterpy's objects, their generic predict/update replaced for this model
+(EKF with sinkage_model 3: ~0.15 ms per sample instead of ~0.7 ms on the same machine;
+benchmarks/estimator_cost.py): the EKF's P is block diagonal (``[v, i, b]`` and ``[z, z_dot]``,
+its cross terms exact zeros), so :class:`_BlockEKF` predicts and updates the two blocks in
+closed form, and the IMM (:class:`_SinkageIMM`) mixes, predicts and updates its 2-state models
+in closed form; all on Python floats, written in place into the filter objects' arrays (numpy's
+per-call cost on 2x2 and 5x5 arrays is many times the arithmetic).  The UKF keeps filterpy's
+own predict and update.
 """
 from __future__ import annotations
 
 import copy
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass
+from operator import mul
 
 import numpy as np
 from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, MerweScaledSigmaPoints,
@@ -95,6 +125,7 @@ from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, M
 
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
+from .errors import HeactvError
 from .plenum import PlenumParams, fan_flow, leak_gap, leakage_flow
 from .terrain import TerrainParams
 from .vehicle import VehicleParams
@@ -372,35 +403,26 @@ def _h_z(x: np.ndarray) -> np.ndarray:
     return np.array([np.ravel(x)[IZ]])
 
 
-def _H_v(x: np.ndarray) -> np.ndarray:
-    H = np.zeros((1, 5))
-    # d v_m / d x = [1, 0, 0, 0, 0]
-    H[0, IV] = 1.0
-    return H
+def _omega_model(v: float, i: float, r: float) -> tuple[float, float, float]:
+    """The encoder's measurement function and its Jacobian at ``(v, i)``: ``(h, dh/dv, dh/di)``."""
+    c = max(1.0 - i, _ONE_MINUS_I_MIN)
+    # omega_m = v / (r (1 - i));  d omega_m / d v = 1 / (r (1 - i));  d omega_m / d i = v / (r (1 - i)^2)
+    # (0 where 1 - i is floored)
+    return v / (r * c), 1.0 / (r * c), v / (r * c * c) if c > _ONE_MINUS_I_MIN else 0.0
 
 
-def _H_omega(x: np.ndarray, r: float) -> np.ndarray:
-    xr = np.ravel(x)
-    c = _one_minus_i(xr)
-    H = np.zeros((1, 5))
-    # d omega_m / d v = 1 / (r (1 - i))
-    H[0, IV] = 1.0 / (r * c)
-    # d omega_m / d i = v / (r (1 - i)^2)
-    H[0, II] = xr[IV] / (r * c * c) if c > _ONE_MINUS_I_MIN else 0.0
-    return H
-
-
-def _H_z(x: np.ndarray) -> np.ndarray:
-    H = np.zeros((1, 5))
-    # d z_m / d x = [0, 0, 1, 0, 0]
-    H[0, IZ] = 1.0
-    return H
+def _gaussian_likelihood(y: float, S: float) -> float:
+    """``N(y; 0, S)`` of a scalar innovation, at least the smallest normal float (filterpy's floor)."""
+    # log N(y; 0, S) = -(y^2 / S + log(2 pi S)) / 2
+    lik = math.exp(-0.5 * (y * y / S + math.log(2.0 * math.pi * S)))
+    return lik if lik > 0.0 else sys.float_info.min
 
 
 def _filter_arrays(f) -> dict:
     """Deep copy of every array and number a filterpy filter keeps (no callables).
 
-    A list of filters (the IMM's ``filters``) is copied filter by filter.
+    A list of filters (the IMM's ``filters``) is copied filter by filter.  Tuples are not state (the
+    closed-form filters below keep their constant model in tuples).
     """
     out = {}
     for k, v in vars(f).items():
@@ -423,70 +445,373 @@ def _restore_arrays(f, state: dict) -> None:
             setattr(f, k, v.copy() if isinstance(v, np.ndarray) else v)
 
 
-class _ScalarKF(KalmanFilter):
-    """filterpy's KalmanFilter with the closed-form likelihood of its scalar measurement.
+class _ScalarLikelihood:
+    """The likelihood of a filter's last scalar innovation ``y``, ``S``, evaluated when asked.
 
-    filterpy evaluates ``log N(y; 0, S)`` through ``scipy.stats.multivariate_normal`` on every
-    access (~40 us); for ``dim_z = 1`` it is one line.
+    filterpy caches it in private attributes reset by its own ``update`` (and evaluates ``log N``
+    through ``scipy.stats.multivariate_normal``, ~40 us); the closed-form updates below write ``y``
+    and ``S`` in place, so these properties read them every time.
     """
 
     @property
-    def log_likelihood(self):
-        if self._log_likelihood is None:
-            y = float(self.y[0, 0])
-            S = float(self.S[0, 0])
-            # log N(y; 0, S) = -(y^2 / S + log(2 pi S)) / 2
-            self._log_likelihood = -0.5 * (y * y / S + math.log(2.0 * math.pi * S))
-        return self._log_likelihood
+    def log_likelihood(self) -> float:
+        y = float(self.y[0, 0])
+        S = float(self.S[0, 0])
+        # log N(y; 0, S) = -(y^2 / S + log(2 pi S)) / 2
+        return -0.5 * (y * y / S + math.log(2.0 * math.pi * S))
+
+    @property
+    def likelihood(self) -> float:
+        return _gaussian_likelihood(float(self.y[0, 0]), float(self.S[0, 0]))
+
+    @property
+    def mahalanobis(self) -> float:
+        # sqrt(y^T S^-1 y)
+        return abs(float(self.y[0, 0])) / math.sqrt(float(self.S[0, 0]))
+
+
+def _joseph3(p00, p01, p02, p11, p12, p22, h0, h1, h2, R):
+    """Scalar Kalman update of a symmetric 3x3 covariance block (Joseph form, symmetrised).
+
+    Returns ``(K, S, SI, P)`` with ``K`` and the upper triangle of ``P`` as tuples."""
+    # P H^T
+    t0 = p00 * h0 + p01 * h1 + p02 * h2
+    t1 = p01 * h0 + p11 * h1 + p12 * h2
+    t2 = p02 * h0 + p12 * h1 + p22 * h2
+    # S = H P H^T + R;  K = P H^T S^-1
+    S = h0 * t0 + h1 * t1 + h2 * t2 + R
+    SI = 1.0 / S
+    k0, k1, k2 = t0 * SI, t1 * SI, t2 * SI
+    # A = I - K H
+    a00, a01, a02 = 1.0 - k0 * h0, -k0 * h1, -k0 * h2
+    a10, a11, a12 = -k1 * h0, 1.0 - k1 * h1, -k1 * h2
+    a20, a21, a22 = -k2 * h0, -k2 * h1, 1.0 - k2 * h2
+    # B = A P
+    b00 = a00 * p00 + a01 * p01 + a02 * p02
+    b01 = a00 * p01 + a01 * p11 + a02 * p12
+    b02 = a00 * p02 + a01 * p12 + a02 * p22
+    b10 = a10 * p00 + a11 * p01 + a12 * p02
+    b11 = a10 * p01 + a11 * p11 + a12 * p12
+    b12 = a10 * p02 + a11 * p12 + a12 * p22
+    b20 = a20 * p00 + a21 * p01 + a22 * p02
+    b21 = a20 * p01 + a21 * p11 + a22 * p12
+    b22 = a20 * p02 + a21 * p12 + a22 * p22
+    # P = A P A^T + K R K^T, then (P + P^T) / 2
+    r0, r1, r2 = k0 * R, k1 * R, k2 * R
+    n00 = b00 * a00 + b01 * a01 + b02 * a02 + r0 * k0
+    n11 = b10 * a10 + b11 * a11 + b12 * a12 + r1 * k1
+    n22 = b20 * a20 + b21 * a21 + b22 * a22 + r2 * k2
+    n01 = 0.5 * ((b00 * a10 + b01 * a11 + b02 * a12 + r0 * k1) + (b10 * a00 + b11 * a01 + b12 * a02 + r1 * k0))
+    n02 = 0.5 * ((b00 * a20 + b01 * a21 + b02 * a22 + r0 * k2) + (b20 * a00 + b21 * a01 + b22 * a02 + r2 * k0))
+    n12 = 0.5 * ((b10 * a20 + b11 * a21 + b12 * a22 + r1 * k2) + (b20 * a10 + b21 * a11 + b22 * a12 + r2 * k1))
+    return (k0, k1, k2), S, SI, (n00, n01, n02, n11, n12, n22)
+
+
+def _joseph2(p00, p01, p10, p11, h0, h1, R):
+    """Scalar Kalman update of a 2x2 covariance (Joseph form, not symmetrised).
+
+    Returns ``(K, S, SI, P)`` with ``K`` and ``P`` (row by row) as tuples."""
+    # P H^T
+    t0 = p00 * h0 + p01 * h1
+    t1 = p10 * h0 + p11 * h1
+    # S = H P H^T + R;  K = P H^T S^-1
+    S = h0 * t0 + h1 * t1 + R
+    SI = 1.0 / S
+    k0, k1 = t0 * SI, t1 * SI
+    # A = I - K H
+    a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
+    # B = A P
+    b00, b01 = a00 * p00 + a01 * p10, a00 * p01 + a01 * p11
+    b10, b11 = a10 * p00 + a11 * p10, a10 * p01 + a11 * p11
+    # P = A P A^T + K R K^T
+    r0, r1 = k0 * R, k1 * R
+    return (k0, k1), S, SI, (b00 * a00 + b01 * a01 + r0 * k0, b00 * a10 + b01 * a11 + r0 * k1,
+                             b10 * a00 + b11 * a01 + r1 * k0, b10 * a10 + b11 * a11 + r1 * k1)
+
+
+class _BlockEKF(_ScalarLikelihood, ExtendedKalmanFilter):
+    """filterpy's ExtendedKalmanFilter for this process model, predict and scalar update in closed form.
+
+    ``F`` is the identity but ``F[v, b]`` and ``F[z, z_dot]``, ``B`` acts on ``v`` only, and ``Q`` and
+    every measurement Jacobian have no terms between ``[v, i, b]`` and ``[z, z_dot]``: P starts
+    block diagonal and stays so (its cross terms are exact zeros), so each block is predicted and
+    updated on its own, on Python floats.  The state is filterpy's arrays (x, P, x_prior, P_prior,
+    K, y, S, SI, z, x_post, P_post), written in place; P stays exactly symmetric.
+    """
+
+    #: the two blocks of P
+    BLOCK_VIB, BLOCK_Z = (IV, II, IB), (IZ, IZD)
+
+    def __init__(self, x0: np.ndarray, P0: np.ndarray, F: np.ndarray, Q: np.ndarray, B: np.ndarray):
+        super().__init__(dim_x=5, dim_z=1, dim_u=1)
+        F_expected = np.eye(5)
+        F_expected[IV, IB], F_expected[IZ, IZD] = F[IV, IB], F[IZ, IZD]
+        B_expected = np.zeros((5, 1))
+        B_expected[IV, 0] = B[IV, 0]
+        blocks = np.zeros((5, 5), dtype=bool)
+        for blk in (self.BLOCK_VIB, self.BLOCK_Z):
+            blocks[np.ix_(blk, blk)] = True
+        if (not np.array_equal(F, F_expected) or not np.array_equal(B, B_expected) or np.any(Q[~blocks] != 0.0)
+                or not np.array_equal(Q, Q.T) or np.any(P0[~blocks] != 0.0)):
+            raise HeactvError("_BlockEKF: F, Q, B or P0 does not have the block structure of the estimator's model")
+        self.x = np.array(x0, dtype=float).reshape(5, 1)
+        self.P = 0.5 * (P0 + P0.T)
+        self.F, self.Q, self.B = F.copy(), Q.copy(), B.copy()
+        self.z = np.zeros((1, 1))
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+        q = Q.tolist()
+        # the constant model (a tuple: constants, not state)
+        self._model = (float(F[IV, IB]), float(F[IZ, IZD]), float(B[IV, 0]),
+                       tuple(tuple(q[r][c] for r, c in ((IV, IV), (IV, II), (IV, IB), (II, II), (II, IB), (IB, IB)))),
+                       (q[IZ][IZ], q[IZ][IZD], q[IZD][IZD]))
+
+    def predict(self, u: float = 0.0) -> None:
+        """Prior from the accelerometer reading ``u`` (a float)."""
+        F_vb, F_zd, B_v, (q_vv, q_vi, q_vb, q_ii, q_ib, q_bb), (q_zz, q_zd, q_dd) = self._model
+        x, P = self.x, self.P
+        xl, Pl = x.tolist(), P.tolist()
+        v, z, zd, b = xl[IV][0], xl[IZ][0], xl[IZD][0], xl[IB][0]
+        p_vv, p_vi, p_vb = Pl[IV][IV], Pl[IV][II], Pl[IV][IB]
+        p_ii, p_ib, p_bb = Pl[II][II], Pl[II][IB], Pl[IB][IB]
+        p_zz, p_zd, p_dd = Pl[IZ][IZ], Pl[IZ][IZD], Pl[IZD][IZD]
+        # x^- = F x + B u:  v^- = v + F_vb b + B_v a_m;  z^- = z + F_zd z_dot
+        x[IV, 0] = (v + F_vb * b) + B_v * u
+        x[IZ, 0] = z + F_zd * zd
+        # P^- = F P F^T + Q.  Block [v, i, b]: (F P)_v. = P_v. + F_vb P_b. (other rows unchanged), then
+        # (F P F^T)_.v = (F P)_.v + F_vb (F P)_.b (other columns unchanged)
+        f_vv, f_vi, f_vb = p_vv + F_vb * p_vb, p_vi + F_vb * p_ib, p_vb + F_vb * p_bb
+        P[IV, IV] = f_vv + F_vb * f_vb + q_vv
+        P[IV, II] = P[II, IV] = f_vi + q_vi
+        P[IV, IB] = P[IB, IV] = f_vb + q_vb
+        P[II, II] = p_ii + q_ii
+        P[II, IB] = P[IB, II] = p_ib + q_ib
+        P[IB, IB] = p_bb + q_bb
+        # block [z, z_dot]: (F P)_z. = P_z. + F_zd P_zd.;  (F P F^T)_.z = (F P)_.z + F_zd (F P)_.zd
+        f_zz, f_zd = p_zz + F_zd * p_zd, p_zd + F_zd * p_dd
+        P[IZ, IZ] = f_zz + F_zd * f_zd + q_zz
+        P[IZ, IZD] = P[IZD, IZ] = f_zd + q_zd
+        P[IZD, IZD] = p_dd + q_dd
+        self.x_prior[...] = x
+        self.P_prior[...] = P
+
+    def update_scalar(self, z_m: float, hx: float, H: tuple[float, ...], R: float) -> tuple[float, float]:
+        """Update with the scalar measurement ``z_m``, predicted ``hx``, Jacobian row ``H`` (5 floats,
+        non-zero in one block only), noise variance ``R``; returns the innovation and its variance."""
+        x, P, K = self.x, self.P, self.K
+        xl, Pl = x.tolist(), P.tolist()
+        # y = z - h(x^-)
+        y = z_m - hx
+        # S = H P^- H^T + R;  K = P^- H^T S^-1;  P = (I - K H) P^- (I - K H)^T + K R K^T  (Joseph form, as
+        # filterpy), then (P + P^T) / 2;  x = x^- + K y  (in the block of H)
+        if H[IZ] == 0.0 and H[IZD] == 0.0:
+            (k0, k1, k2), S, SI, (n00, n01, n02, n11, n12, n22) = _joseph3(
+                Pl[IV][IV], Pl[IV][II], Pl[IV][IB], Pl[II][II], Pl[II][IB], Pl[IB][IB], H[IV], H[II], H[IB], R)
+            x[IV, 0], x[II, 0], x[IB, 0] = xl[IV][0] + k0 * y, xl[II][0] + k1 * y, xl[IB][0] + k2 * y
+            K[IV, 0], K[II, 0], K[IB, 0], K[IZ, 0], K[IZD, 0] = k0, k1, k2, 0.0, 0.0
+            P[IV, IV], P[II, II], P[IB, IB] = n00, n11, n22
+            P[IV, II] = P[II, IV] = n01
+            P[IV, IB] = P[IB, IV] = n02
+            P[II, IB] = P[IB, II] = n12
+        elif H[IV] == 0.0 and H[II] == 0.0 and H[IB] == 0.0:
+            (k0, k1), S, SI, (n00, n01, n10, n11) = _joseph2(Pl[IZ][IZ], Pl[IZ][IZD], Pl[IZD][IZ], Pl[IZD][IZD],
+                                                             H[IZ], H[IZD], R)
+            x[IZ, 0], x[IZD, 0] = xl[IZ][0] + k0 * y, xl[IZD][0] + k1 * y
+            K[IV, 0], K[II, 0], K[IB, 0], K[IZ, 0], K[IZD, 0] = 0.0, 0.0, 0.0, k0, k1
+            P[IZ, IZ], P[IZD, IZD] = n00, n11
+            P[IZ, IZD] = P[IZD, IZ] = 0.5 * (n01 + n10)
+        else:
+            raise HeactvError("_BlockEKF.update_scalar: the Jacobian couples [v, i, b] and [z, z_dot]")
+        self.y[0, 0], self.S[0, 0], self.SI[0, 0], self.z[0, 0] = y, S, SI, z_m
+        self.x_post[...] = x
+        self.P_post[...] = P
+        return y, S
+
+    def set_block_z(self, z: float, z_dot: float, P_zz: float, P_zd: float, P_dz: float, P_dd: float) -> None:
+        """Replace ``[z, z_dot]`` and its covariance (symmetrised); the cross terms stay zero."""
+        x, P = self.x, self.P
+        x[IZ, 0], x[IZD, 0] = z, z_dot
+        P[IZ, IZ], P[IZD, IZD] = P_zz, P_dd
+        P[IZ, IZD] = P[IZD, IZ] = 0.5 * (P_zd + P_dz)
+
+
+class _ScalarKF(_ScalarLikelihood, KalmanFilter):
+    """filterpy's KalmanFilter (2 states, the scalar ultrasonic ``z_m = H x``), a model of the IMM,
+    which predicts and updates it in closed form (:class:`_SinkageIMM`)."""
+
+    def state(self) -> tuple[float, float, float, float, float, float]:
+        """``(x_0, x_1, P_00, P_01, P_10, P_11)`` as floats."""
+        (x0,), (x1,) = self.x.tolist()
+        (p00, p01), (p10, p11) = self.P.tolist()
+        return x0, x1, p00, p01, p10, p11
+
+    def set_state(self, x0: float, x1: float, p00: float, p01: float, p10: float, p11: float) -> None:
+        """Write ``x`` and ``P`` in place."""
+        x, P = self.x, self.P
+        x[0, 0], x[1, 0] = x0, x1
+        P[0, 0], P[0, 1], P[1, 0], P[1, 1] = p00, p01, p10, p11
 
 
 class _SinkageIMM(IMMEstimator):
-    """filterpy's IMMEstimator plus the epoch without a measurement.
+    """filterpy's IMMEstimator of the two 2-state sinkage models, its epoch in closed form, plus the
+    epoch without a measurement and further measurements of a closed epoch.
 
-    ``IMMEstimator.predict`` mixes with the mixing probabilities of the last epoch and
-    ``update`` closes an epoch with a measurement; an estimator instant without an
-    ultrasonic sample closes the epoch with every model's likelihood 1 (Bar-Shalom, Li &
-    Kirubarajan 2001, the IMM cycle), so that the Markov chain advances once per estimator
-    period whether or not a sample arrives.
+    ``predict`` mixes with the mixing probabilities of the last epoch and predicts both models,
+    ``update`` closes an epoch with an ultrasonic sample, :meth:`no_measurement` closes it without
+    one (every model's likelihood 1: Bar-Shalom, Li & Kirubarajan 2001, the IMM cycle, so the Markov
+    chain advances once per estimator period whether or not a sample arrives) and :meth:`reweight`
+    applies a further measurement whose model updates the caller made.  The same equations as
+    filterpy's, on floats; every array (mu, cbar, omega, likelihood, x, P, x_prior, P_prior, x_post,
+    P_post and the models' x, P, x_prior, P_prior, K, y, S, SI, z, x_post, P_post) is written in
+    place.  The models' F, Q, B, H, R and M are read once here (constants).
     """
 
-    def no_measurement(self) -> None:
-        # mu_j = cbar_j Lambda_j / sum_i cbar_i Lambda_i  with Lambda = 1:  mu = cbar
-        self.mu = self.cbar / np.sum(self.cbar)
-        # cbar_j = sum_i M_ij mu_i;  omega_ij = M_ij mu_i / cbar_j
-        self._compute_mixing_probabilities()
-        # x = sum_j mu_j x_j;  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
-        self._compute_state_estimate()
-        self.x_post = self.x.copy()
-        self.P_post = self.P.copy()
+    def __init__(self, filters: list[_ScalarKF], mu: np.ndarray, M: np.ndarray):
+        if len(filters) != 2 or any(f.dim_x != 2 or f.dim_z != 1 for f in filters):
+            raise HeactvError("_SinkageIMM: two models of 2 states with a scalar measurement")
+        super().__init__(filters, mu, M)
+        for f in filters:
+            f.z = np.zeros((1, 1))
+        # constants (tuples: not state): per model (F, Q, B or None, H, R), row by row; the transition matrix
+        self._models = tuple((tuple(f.F.ravel().tolist()), tuple(f.Q.ravel().tolist()),
+                              None if f.B is None else tuple(f.B.ravel().tolist()),
+                              tuple(f.H.ravel().tolist()), float(f.R[0, 0])) for f in filters)
+        self._M = tuple(np.asarray(M, dtype=float).ravel().tolist())
 
-    def reweight(self, likelihood: np.ndarray) -> None:
-        """A further measurement of the closed epoch (its models already updated by the caller)."""
+    def estimate(self) -> tuple[float, float, float, float, float, float]:
+        """The combined ``(x_0, x_1, P_00, P_01, P_10, P_11)`` as floats."""
+        (x0,), (x1,) = self.x.tolist()
+        (p00, p01), (p10, p11) = self.P.tolist()
+        return x0, x1, p00, p01, p10, p11
+
+    def _combine(self, w0: float, w1: float, a: tuple, b: tuple, post: bool = True) -> None:
+        """The combined estimate of the model states ``a``, ``b`` (as :meth:`_ScalarKF.state`) with the
+        weights ``w0``, ``w1`` into x, P (and x_post, P_post)."""
+        a0, a1, a2, a3, a4, a5 = a
+        b0, b1, b2, b3, b4, b5 = b
+        # x = sum_j w_j x_j
+        x0, x1 = a0 * w0 + b0 * w1, a1 * w0 + b1 * w1
+        # P = sum_j w_j (P_j + (x_j - x)(x_j - x)^T)
+        ya0, ya1, yb0, yb1 = a0 - x0, a1 - x1, b0 - x0, b1 - x1
+        x, P = self.x, self.P
+        x[0, 0], x[1, 0] = x0, x1
+        P[0, 0] = w0 * (ya0 * ya0 + a2) + w1 * (yb0 * yb0 + b2)
+        P[0, 1] = w0 * (ya0 * ya1 + a3) + w1 * (yb0 * yb1 + b3)
+        P[1, 0] = w0 * (ya1 * ya0 + a4) + w1 * (yb1 * yb0 + b4)
+        P[1, 1] = w0 * (ya1 * ya1 + a5) + w1 * (yb1 * yb1 + b5)
+        if post:
+            self.x_post[...] = x
+            self.P_post[...] = P
+
+    def _close(self, mu0: float, mu1: float, a: tuple | None = None, b: tuple | None = None) -> None:
+        """Store the mode probabilities, their mixing probabilities and the combined estimate (``a``,
+        ``b``: the models' states if the caller has them)."""
+        M00, M01, M10, M11 = self._M
+        # cbar_j = sum_i M_ij mu_i
+        c0, c1 = mu0 * M00 + mu1 * M10, mu0 * M01 + mu1 * M11
+        # omega_ij = M_ij mu_i / cbar_j
+        om = self.omega
+        om[0, 0], om[0, 1], om[1, 0], om[1, 1] = M00 * mu0 / c0, M01 * mu0 / c1, M10 * mu1 / c0, M11 * mu1 / c1
+        self.mu[0], self.mu[1] = mu0, mu1
+        self.cbar[0], self.cbar[1] = c0, c1
+        f0, f1 = self.filters
+        self._combine(mu0, mu1, a or f0.state(), b or f1.state())
+
+    def predict(self, u: float | None = None) -> tuple[tuple, tuple]:
+        """Mixing, then both models' priors (``u``: the input of the models with a ``B``); returns the
+        priors (as :meth:`_ScalarKF.state`)."""
+        f0, f1 = self.filters
+        a0, a1, a2, a3, a4, a5 = f0.state()
+        b0, b1, b2, b3, b4, b5 = f1.state()
+        (w00, w01), (w10, w11) = self.omega.tolist()
+        priors = []
+        for f, ((f00, f01, f10, f11), Q, B, _, _), wa, wb in ((f0, self._models[0], w00, w10),
+                                                              (f1, self._models[1], w01, w11)):
+            # mixing: x_0j = sum_i omega_ij x_i;  P_0j = sum_i omega_ij (P_i + (x_i - x_0j)(x_i - x_0j)^T)
+            m0, m1 = a0 * wa + b0 * wb, a1 * wa + b1 * wb
+            ya0, ya1, yb0, yb1 = a0 - m0, a1 - m1, b0 - m0, b1 - m1
+            c00 = wa * (ya0 * ya0 + a2) + wb * (yb0 * yb0 + b2)
+            c01 = wa * (ya0 * ya1 + a3) + wb * (yb0 * yb1 + b3)
+            c10 = wa * (ya1 * ya0 + a4) + wb * (yb1 * yb0 + b4)
+            c11 = wa * (ya1 * ya1 + a5) + wb * (yb1 * yb1 + b5)
+            # x_j^- = F_j x_0j + B_j u
+            x0, x1 = f00 * m0 + f01 * m1, f10 * m0 + f11 * m1
+            if B is not None and u is not None:
+                x0, x1 = x0 + B[0] * u, x1 + B[1] * u
+            # P_j^- = F_j P_0j F_j^T + Q_j
+            g00, g01 = f00 * c00 + f01 * c10, f00 * c01 + f01 * c11
+            g10, g11 = f10 * c00 + f11 * c10, f10 * c01 + f11 * c11
+            prior = (x0, x1, g00 * f00 + g01 * f01 + Q[0], g00 * f10 + g01 * f11 + Q[1],
+                     g10 * f00 + g11 * f01 + Q[2], g10 * f10 + g11 * f11 + Q[3])
+            f.set_state(*prior)
+            f.x_prior[...] = f.x
+            f.P_prior[...] = f.P
+            priors.append(prior)
+        # the combined prior with the last mode probabilities (filterpy's x_prior, P_prior)
+        mu0, mu1 = self.mu.tolist()
+        self._combine(mu0, mu1, priors[0], priors[1], post=False)
+        self.x_prior[...] = self.x
+        self.P_prior[...] = self.P
+        return priors[0], priors[1]
+
+    def update(self, z: float) -> None:
+        """Close the epoch with the scalar measurement ``z`` of both models."""
+        posts, lik = [], []
+        for f, (_, _, _, (h0, h1), R) in zip(self.filters, self._models):
+            x0, x1, p00, p01, p10, p11 = f.state()
+            # y_j = z - H x_j^-
+            y = z - (h0 * x0 + h1 * x1)
+            # S_j = H P_j^- H^T + R;  K_j = P_j^- H^T S_j^-1;  P_j = (I - K_j H) P_j^- (I - K_j H)^T + K_j R K_j^T
+            (k0, k1), S, SI, Pn = _joseph2(p00, p01, p10, p11, h0, h1, R)
+            # x_j = x_j^- + K_j y_j
+            post = (x0 + k0 * y, x1 + k1 * y) + Pn
+            f.set_state(*post)
+            f.K[0, 0], f.K[1, 0] = k0, k1
+            f.y[0, 0], f.S[0, 0], f.SI[0, 0], f.z[0, 0] = y, S, SI, z
+            f.x_post[...] = f.x
+            f.P_post[...] = f.P
+            posts.append(post)
+            # Lambda_j = N(y_j; 0, S_j)
+            lik.append(_gaussian_likelihood(y, S))
+        self.likelihood[0], self.likelihood[1] = lik
+        # mu_j = cbar_j Lambda_j / sum_i cbar_i Lambda_i
+        c0, c1 = self.cbar.tolist()
+        mu0, mu1 = c0 * lik[0], c1 * lik[1]
+        total = mu0 + mu1
+        self._close(mu0 / total, mu1 / total, posts[0], posts[1])
+
+    def no_measurement(self, a: tuple | None = None, b: tuple | None = None) -> None:
+        """Close the epoch without a measurement: mu_j = cbar_j / sum_i cbar_i (every Lambda = 1) (``a``,
+        ``b``: the models' states, if the caller has them)."""
+        c0, c1 = self.cbar.tolist()
+        total = c0 + c1
+        self._close(c0 / total, c1 / total, a, b)
+
+    def reweight(self, likelihood: tuple[float, float], a: tuple | None = None, b: tuple | None = None) -> None:
+        """A further measurement of the closed epoch (its models already updated by the caller; ``a``,
+        ``b``: their posteriors, as :meth:`_ScalarKF.state`)."""
         # mu_j = mu_j Lambda_j / sum_i mu_i Lambda_i  (sequential measurements multiply the likelihoods)
-        mu = self.mu * np.maximum(likelihood, 1e-300)
-        self.mu = mu / np.sum(mu)
-        # cbar_j = sum_i M_ij mu_i;  omega_ij = M_ij mu_i / cbar_j
-        self._compute_mixing_probabilities()
-        # x = sum_j mu_j x_j;  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
-        self._compute_state_estimate()
-        self.x_post = self.x.copy()
-        self.P_post = self.P.copy()
+        mu0, mu1 = self.mu.tolist()
+        mu0, mu1 = mu0 * max(likelihood[0], 1e-300), mu1 * max(likelihood[1], 1e-300)
+        total = mu0 + mu1
+        self._close(mu0 / total, mu1 / total, a, b)
+
+    def reset_models(self, x0: float, x1: float, p00: float, p01: float, p10: float, p11: float) -> None:
+        """Set both models to the same estimate; the combined estimate follows (mu unchanged)."""
+        s = (x0, x1, p00, p01, p10, p11)
+        for f in self.filters:
+            f.set_state(*s)
+        mu0, mu1 = self.mu.tolist()
+        self._combine(mu0, mu1, s, s, post=False)
 
 
 #: Gauss-Hermite nodes and weights (probabilists', normalised to sum 1) of the flow update
 _GH_X, _GH_W = np.polynomial.hermite_e.hermegauss(9)
 _GH_W = _GH_W / np.sum(_GH_W)
+_GH_XL, _GH_WL, _GH_WXL = tuple(_GH_X.tolist()), tuple(_GH_W.tolist()), tuple((_GH_W * _GH_X).tolist())
 
+#: the scalar measurements, in the order they are processed
 _MEAS = ("v", "omega", "z")
-#: positions in the state vector: the outputs, then the sample indices
-_MU, _NIS_FLOW, _BIAS, _FAN, _PLATE, _CMD_1 = 13, 14, 15, 16, 17, 18
-_N_OUT = 19
-_K_EST = 19
-#: positions of the last cushion-pressure sample and its flag in the state vector
-_P_PREV, _P_OK = 23, 24
-#: the flow balance's bookkeeping (sinkage_model 3): instant of p_prev, the command of two instants
-#: ago (the last one is _CMD_1) and how many have been received (at most 2)
-_K_P, _CMD_2, _CMD_N = 25, 26, 27
 
 
 class Estimator(Subsystem):
@@ -494,7 +819,7 @@ class Estimator(Subsystem):
 
     params_class = EstimatorParams
     continuous = False  # a discrete filter: no Runge-Kutta stages (its derivatives are zero)
-    states = (
+    outputs = (
         Signal("v_hat", "m/s", "estimated ground speed"),
         Signal("slip_hat", "1", "estimated slip"),
         Signal("z_hat", "m", "estimated sinkage"),
@@ -517,6 +842,9 @@ class Estimator(Subsystem):
                "(sinkage_model 3)"),
         Signal("fan_speed_cmd_in", "rad/s", "fan_speed_cmd as received at the last instant (its record makes "
                "an off-line replay exact)"),
+    )
+    #: the outputs, then the filter's memory between instants (not outputs)
+    states = outputs + (
         Signal("k_est", "1", "index of the last estimator instant", -1.0),
         Signal("k_v", "1", "index of the last GNSS sample used", -1.0),
         Signal("k_omega", "1", "index of the last encoder sample used", -1.0),
@@ -541,9 +869,8 @@ class Estimator(Subsystem):
         Signal("fan_speed_cmd", "rad/s", "the controller's fan speed command, received with the pressure sample "
                "after which it acts (sinkage_model 3)"),
     )
-    outputs = states[:_N_OUT]
     feedthrough = {}
-    _N_OUT = _N_OUT
+    _N_OUT = len(outputs)
 
     def __init__(self, params: EstimatorParams | None = None):
         super().__init__(params)
@@ -555,6 +882,14 @@ class Estimator(Subsystem):
         self.plenum = PlenumParams(A_C=p.A_C, L_C_len=p.A_C / width, B_C=width,
                                    **{n[len("plenum_"):]: getattr(p, n) for n in p.__dataclass_fields__
                                       if n.startswith("plenum_")})
+        # constants of the parameters
+        self._T = 1.0 / p.rate
+        #: per scalar measurement: (name, period, input of the value, input of its flag, state of the last
+        #: sample index, state of the NIS), in the order of _MEAS
+        self._meas = tuple((m, 1.0 / rate, _U[f"{src}_meas"], _U[f"{src}_valid"], _X[f"k_{m}"], _X[f"nis_{m}"])
+                           for m, src, rate in (("v", "v", p.rate_v), ("omega", "omega_sprocket", p.rate_omega),
+                                                ("z", "z", p.rate_z)))
+        self._R = {"v": p.sigma_v ** 2, "omega": p.sigma_omega ** 2, "z": p.sigma_z ** 2}
         self._reset_filter()
 
     # -- filter construction -----------------------------------------------------------------
@@ -623,24 +958,16 @@ class Estimator(Subsystem):
     def _reset_filter(self) -> None:
         p = self.params
         T, F, Q, x0, P0 = self._matrices()
-        self._R = {"v": np.array([[p.sigma_v ** 2]]), "omega": np.array([[p.sigma_omega ** 2]]),
-                   "z": np.array([[p.sigma_z ** 2]])}
-        self._rates = {"v": p.rate_v, "omega": p.rate_omega, "z": p.rate_z}
         if p.filter_type == 0:
-            f = ExtendedKalmanFilter(dim_x=5, dim_z=1, dim_u=1)
-            f.x = x0.reshape(5, 1).copy()
-            f.P = P0.copy()
-            f.F = F
-            f.Q = Q
             # control input: x_{k+1} = F x_k + B a_m,  B = [T, 0, 0, 0, 0]^T
-            f.B = np.array([[T], [0.0], [0.0], [0.0], [0.0]])
+            f = _BlockEKF(x0, P0, F, Q, np.array([[T], [0.0], [0.0], [0.0], [0.0]]))
         else:
             points = MerweScaledSigmaPoints(5, alpha=p.ukf_alpha, beta=p.ukf_beta, kappa=p.ukf_kappa)
             f = UnscentedKalmanFilter(dim_x=5, dim_z=1, dt=T, hx=_h_v, fx=_fx, points=points)
             f.x = x0.copy()
             f.P = P0.copy()
             f.Q = Q
-            f.R = self._R["v"].copy()
+            f.R = np.array([[self._R["v"]]])
         self.filter = f
         self.imm = self._make_imm(x0, P0) if p.sinkage_model in (1, 2, 3) else None
         self.z_initialised = p.z_init == 0
@@ -648,9 +975,7 @@ class Estimator(Subsystem):
 
     def initial_state(self) -> np.ndarray:
         self._reset_filter()
-        x = np.zeros(len(self.states))
-        x[_K_EST:_P_PREV] = -1.0
-        x[_K_P] = -1.0
+        x = super().initial_state()  # each state's start: -1 for the indices, 0 for the rest
         x[_FAN] = self.params.plenum_omega_fan0
         x[_PLATE] = self.params.vehicle_s0
         self._publish(x)
@@ -672,21 +997,28 @@ class Estimator(Subsystem):
         self.last_K = copy.deepcopy(state["last_K"])
 
     # -- the filter steps -------------------------------------------------------------------------
-    def _predict(self, a_m: float, dz_p: float = 0.0) -> None:
+    def _filter_value(self, i: int) -> float:
+        """Component ``i`` of the EKF/UKF estimate."""
+        x = self.filter.x
+        return float(x[i, 0] if x.ndim == 2 else x[i])
+
+    def _predict(self, a_m: float, dz_p: float = 0.0) -> tuple:
+        """Prior of the filter and of the IMM's models; returns the models' priors (``()`` without the IMM)."""
         f = self.filter
-        if self.params.filter_type == 0:
-            # x^- = F x + B a_m ;  P^- = F P F^T + Q
-            f.predict(u=np.array([[a_m]]))
+        p = self.params
+        if p.filter_type == 0:
+            # x^- = F x + B a_m ;  P^- = F P F^T + Q  (stays exactly symmetric)
+            f.predict(a_m)
         else:
             # sigma points through _fx, x^- = sum Wm chi, P^- = sum Wc (chi - x^-)(chi - x^-)^T + Q
             f.predict(a=a_m)
-        # keep P symmetric against round-off
-        f.P = 0.5 * (f.P + f.P.T)
+            # keep P symmetric against round-off
+            f.P = 0.5 * (f.P + f.P.T)
         # the slip is confined to [slip_min, slip_max] (the projection after each update), so its
         # variance cannot exceed ((slip_max - slip_min) / 2)^2 (Popoviciu's inequality); while the
         # slip is unobservable (encoder gated, GNSS lost) the random walk would grow it past that.
         # Cap it by scaling row and column i: P <- D P D, D = diag(1, .., c / sigma_i, .., 1) (PSD kept)
-        cap = 0.5 * (self.params.slip_max - self.params.slip_min)
+        cap = 0.5 * (p.slip_max - p.slip_min)
         var_i = float(f.P[II, II])
         if var_i > cap * cap:
             d = cap / math.sqrt(var_i)
@@ -696,63 +1028,78 @@ class Estimator(Subsystem):
             # mixing: x_0j = sum_i omega_ij x_i,  P_0j = sum_i omega_ij (P_i + (x_i - x_0j)(x_i - x_0j)^T);
             # then each model: x_j^- = F_j x_0j + B_j dz_p,  P_j^- = F_j P_0j F_j^T + Q_j
             # (B_j = 0 without the pressure input, sinkage_model 1)
-            self.imm.predict(u=np.array([[dz_p]]) if self.params.sinkage_model in (2, 3) else None)
+            return self.imm.predict(dz_p if p.sinkage_model in (2, 3) else None)
+        return ()
 
     def _update(self, m: str, z_m: float) -> float:
+        """Update with the scalar measurement ``m`` (``"v"``, ``"omega"``, ``"z"``); returns its NIS."""
         if m == "z" and self.imm is not None:
             return self._update_imm(z_m)
         f = self.filter
-        r = self.params.r_sprocket
         R = self._R[m]
         if self.params.filter_type == 0:
-            H, h, args = {"v": (_H_v, _h_v, ()), "omega": (_H_omega, _h_omega, (r,)),
-                          "z": (_H_z, _h_z, ())}[m]
-
-            def hx(x, *a):
-                return h(x, *a).reshape(1, 1)
+            xl = f.x.tolist()
+            H = [0.0] * 5
+            if m == "v":
+                # v_m = v:  H = [1, 0, 0, 0, 0]
+                h, H[IV] = xl[IV][0], 1.0
+            elif m == "omega":
+                # omega_m = v / (r (1 - i)):  H = [d/dv, d/di, 0, 0, 0]
+                h, H[IV], H[II] = _omega_model(xl[IV][0], xl[II][0], self.params.r_sprocket)
+            else:
+                # z_m = z:  H = [0, 0, 1, 0, 0]
+                h, H[IZ] = xl[IZ][0], 1.0
             # y = z - h(x^-);  S = H P^- H^T + R;  K = P^- H^T S^-1;  x = x^- + K y;
-            # P = (I - K H) P^- (I - K H)^T + K R K^T  (Joseph form, filterpy)
-            f.update(np.array([[z_m]]), H, hx, R=R, args=args, hx_args=args)
+            # P = (I - K H) P^- (I - K H)^T + K R K^T  (Joseph form, filterpy), symmetrised
+            y, S = f.update_scalar(z_m, h, H, R)
+            self.last_K[m] = f.K[:, 0].copy()
         else:
+            r = self.params.r_sprocket
             h = {"v": _h_v, "omega": lambda x: _h_omega(x, r), "z": _h_z}[m]
             # sequential updates: sigma points of the current (x, P)
             f.sigmas_f = f.points_fn.sigma_points(f.x, f.P)
             # Z = h(chi);  z^ = sum Wm Z;  S = sum Wc (Z - z^)^2 + R;  Pxz = sum Wc (chi - x)(Z - z^)
             # K = Pxz S^-1;  x = x + K (z - z^);  P = P - K S K^T
             f.update(np.array([z_m]), R=R, hx=h)
-        f.P = 0.5 * (f.P + f.P.T)
-        self.last_K[m] = np.ravel(f.K).copy()
-        y = float(np.ravel(f.y)[0])
-        S = float(np.ravel(f.S)[0])
+            f.P = 0.5 * (f.P + f.P.T)
+            self.last_K[m] = np.ravel(f.K).copy()
+            y = float(np.ravel(f.y)[0])
+            S = float(np.ravel(f.S)[0])
         # NIS = y^T S^-1 y
         return y * y / S
 
     def _update_imm(self, z_m: float) -> float:
         """Ultrasonic update of the IMM; NIS of the moment-matched predicted mixture."""
         imm = self.imm
-        R = float(self._R["z"][0, 0])
-        cbar = imm.cbar / np.sum(imm.cbar)
-        # predicted mixture (weights cbar): z^ = sum_j cbar_j z_j^-;  S = sum_j cbar_j (P_zz,j^- +
+        R = self._R["z"]
+        c0, c1 = imm.cbar.tolist()
+        total = c0 + c1
+        c0, c1 = c0 / total, c1 / total
+        f0, f1 = imm.filters
+        z0, _, P0, _, _, _ = f0.state()
+        z1, _, P1, _, _, _ = f1.state()
+        # predicted mixture (weights cbar / sum cbar): z^ = sum_j cbar_j z_j^-;  S = sum_j cbar_j (P_zz,j^- +
         # (z_j^- - z^)^2) + R;  y = z_m - z^
-        zj = np.array([float(kf.x[0, 0]) for kf in imm.filters])
-        Pj = np.array([float(kf.P[0, 0]) for kf in imm.filters])
-        z_hat = float(np.dot(cbar, zj))
-        S = float(np.dot(cbar, Pj + (zj - z_hat) ** 2)) + R
+        z_hat = c0 * z0 + c1 * z1
+        S = c0 * (P0 + (z0 - z_hat) ** 2) + c1 * (P1 + (z1 - z_hat) ** 2) + R
         y = z_m - z_hat
         # each model: y_j = z_m - H x_j^-;  S_j = H P_j^- H^T + R;  K_j = P_j^- H^T S_j^-1;
         # x_j = x_j^- + K_j y_j;  P_j = (I - K_j H) P_j^- (I - K_j H)^T + K_j R K_j^T;
         # Lambda_j = N(y_j; 0, S_j);  mu_j = cbar_j Lambda_j / sum_i cbar_i Lambda_i;
         # x = sum_j mu_j x_j;  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
-        imm.update(np.array([[z_m]]))
+        imm.update(z_m)
+        # the combined gain: K = sum_j mu_j K_j on [z, z_dot]
+        mu0, mu1 = imm.mu.tolist()
+        (k00,), (k01,) = f0.K.tolist()
+        (k10,), (k11,) = f1.K.tolist()
         K = np.zeros(5)
-        for mu_j, kf in zip(imm.mu, imm.filters):
-            K[[IZ, IZD]] += mu_j * np.ravel(kf.K)
+        K[IZ], K[IZD] = mu0 * k00 + mu1 * k10, mu0 * k01 + mu1 * k11
         self.last_K["z"] = K
         # NIS = y^2 / S
         return y * y / S
 
-    def _flow_balance(self, k: int, k_last: int, x: np.ndarray, u: np.ndarray) -> None:
-        """Instant ``k`` of the flow balance (sinkage_model 3), in place on ``x``.
+    def _flow_balance(self, k: int, k_last: int, x, u) -> None:
+        """Instant ``k`` of the flow balance (sinkage_model 3), in place on the state ``x``.
 
         The pressure change between the samples that arrived at instants ``k-1`` and ``k`` was
         driven by the command received at instant ``k - fan_cmd_lag`` (1 under Gauss-Seidel with
@@ -763,14 +1110,16 @@ class Estimator(Subsystem):
         """
         p = self.params
         pp = self.plenum
-        T = 1.0 / p.rate
-        p_now = float(u[8]) if u[9] > 0.5 and math.isfinite(u[8]) else None
+        T = self._T
+        p_m = float(u[_U_P])
+        p_now = p_m if u[_U_P_VALID] > 0.5 and math.isfinite(p_m) else None
         if k_last >= 0:
             dt = (k - k_last) * T
-            pair = (p_now is not None and k - k_last == 1 and int(x[_K_P]) == k - 1 and x[_P_OK] > 0.5)
+            p_ok = x[_P_OK] > 0.5
+            pair = p_now is not None and k - k_last == 1 and int(x[_K_P]) == k - 1 and p_ok
             s0 = float(x[_PLATE])
             s1 = s0
-            if x[_P_OK] > 0.5:
+            if p_ok:
                 # plate springs, s' = a (q - s) with q = A_C p / (4 k_s), a = k_s / c_s, over the period,
                 # exact for p linear between the two samples (held at the last one without a new sample):
                 # s(t + dt) = q1 + (s - q0) e^{-a dt} - (q1 - q0) (1 - e^{-a dt}) / (a dt)
@@ -787,11 +1136,12 @@ class Estimator(Subsystem):
                 # fan lag, exact for the held command: omega(t + dt) = c + (omega - c) exp(-dt / tau_fan)
                 x[_FAN] = c + (float(x[_FAN]) - c) * math.exp(-dt / pp.tau_fan)
             x[_PLATE] = s1
-        if math.isfinite(u[10]):
-            x[_CMD_2], x[_CMD_1] = x[_CMD_1], float(u[10])
+        cmd = float(u[_U_CMD])
+        if math.isfinite(cmd):
+            x[_CMD_2], x[_CMD_1] = x[_CMD_1], cmd
             x[_CMD_N] = min(float(x[_CMD_N]) + 1.0, 2.0)
 
-    def _update_flow(self, x: np.ndarray, c: float, p0: float, p1: float, s1: float, T: float) -> float:
+    def _update_flow(self, x, c: float, p0: float, p1: float, s1: float, T: float) -> float:
         r"""The flow balance over one period as a sinkage-rate measurement of every IMM model.
 
         With the plate gap ``g = H0 - z + s`` the plenum's mass balance (plenum.py) is
@@ -813,9 +1163,10 @@ class Estimator(Subsystem):
         pp = self.plenum
         imm = self.imm
         s = float(x[_PLATE])
+        H0 = p.vehicle_H0
         # fan speed at mid-period (exact lag, command held)
         w_mid = c + (float(x[_FAN]) - c) * math.exp(-0.5 * T / pp.tau_fan)
-        g_hat = p.vehicle_H0 - float(imm.x[0, 0]) + s
+        g_hat = H0 - float(imm.x[0, 0]) + s
         # the plate's mean rate over the period
         s_dot = (s1 - s) / T
         pb = 0.5 * (p0 + p1)
@@ -823,15 +1174,21 @@ class Estimator(Subsystem):
         # m = (s1 - s0)/T - [Q_fan - (V/n) d ln(p + p_atm)/dt] / A_C - b
         q_in = fan_flow(pb, w_mid, pp) - vol / pp.n_poly * math.log((p1 + pp.p_atm) / (p0 + pp.p_atm)) / T
         m = s_dot - q_in / p.A_C - float(x[_BIAS])
-        n_models = len(imm.filters)
-        lik, m_hat, S_all = np.ones(n_models), np.zeros(n_models), np.zeros(n_models)
-        mu = imm.mu.copy()
-        y_quiet = None
-        for j, kf in enumerate(imm.filters):
-            # the 2x2 algebra in floats (numpy's per-call cost dominates at this size)
-            z_j, zd_j = float(kf.x[0, 0]), float(kf.x[1, 0])
-            Pzz, Pzd, Pdd = float(kf.P[0, 0]), float(kf.P[0, 1]), float(kf.P[1, 1])
-            g = p.vehicle_H0 - z_j + s
+        states = [kf.state() for kf in imm.filters]
+        mu0, mu1 = imm.mu.tolist()
+        if p.flow_update == 1:
+            # the quadrature nodes of both models, z_ji = z_j + sqrt(P_zz,j) x_i, and the leak gap at their
+            # plate gaps h(H0 - z_ji + s); the leakage's share of the sinkage rate is f(z) = Q_leak(p_bar, h) / A_C
+            # = c_leak h  (Q_leak ~ h, plenum.leakage_flow)
+            sds, h_nodes = [], []
+            for st in states:
+                sd, g0 = math.sqrt(max(st[2], 0.0)), H0 - st[0]
+                sds.append(sd)
+                h_nodes.append([leak_gap(g0 - sd * xi + s, pp) for xi in _GH_XL])
+            c_leak = leakage_flow(pb, 1.0, pp) / p.A_C
+        lik, m_hat, S_all, posts = [], [], [], []
+        for j, (z_j, zd_j, Pzz, Pzd, _, Pdd) in enumerate(states):
+            g = H0 - z_j + s
             # h'(g) = (1 + g / sqrt(g^2 + eps^2)) / 2
             dh = 0.5 * (1.0 + g / math.hypot(g, pp.gap_smooth))
             R = p.sigma_flow ** 2 + (p.sigma_flow_gap * dh) ** 2
@@ -850,35 +1207,37 @@ class Estimator(Subsystem):
                 # linearisation at the mean is overconfident while the sinkage is uncertain:
                 # E f = sum w_i f(z_i);  C_zf = sum w_i (z_i - z)(f_i - E f);  V_f = sum w_i (f_i - E f)^2;
                 # C_{z_dot f} = (P_{z z_dot} / P_zz) C_zf  (z_dot regressed on z, exact for a Gaussian)
-                dz = math.sqrt(max(Pzz, 0.0)) * _GH_X
-                fi = leakage_flow(pb, leak_gap(p.vehicle_H0 - z_j - dz + s, pp), pp) / p.A_C
-                f_mean = float(_GH_W @ fi)
-                df = fi - f_mean
-                C_zf = float(_GH_W @ (dz * df))
-                V_f = float(_GH_W @ (df * df))
+                # (those of h, scaled: E f = c E h, C_zf = c C_zh, V_f = c^2 V_h; and z_i - z = sd x_i, so
+                # C_zh = sd sum (w_i x_i)(h_i - E h))
+                hi = h_nodes[j]
+                h_mean = sum(map(mul, _GH_WL, hi))
+                dh_i = [h - h_mean for h in hi]
+                f_mean = c_leak * h_mean
+                C_zf = c_leak * (sds[j] * sum(map(mul, _GH_WXL, dh_i)))
+                V_f = c_leak * c_leak * sum(map(mul, _GH_WL, map(mul, dh_i, dh_i)))
                 C_df = Pzd / Pzz * C_zf if Pzz > 0.0 else 0.0
                 # S = Var(z_dot - f) + R;  P_xy = [Cov(z, z_dot - f), Cov(z_dot, z_dot - f)]
                 S = Pdd + V_f - 2.0 * C_df + R
                 Pxy0, Pxy1 = Pzd - C_zf, Pdd - C_df
-            m_hat[j] = zd_j - f_mean
-            y = m - m_hat[j]
-            if j == QUIET:
-                y_quiet = y
+            mh = zd_j - f_mean
+            y = m - mh
+            if j == QUIET and p.tau_flow_bias > 0.0 and mu0 > p.flow_bias_mu_min:
+                # b <- b + (T / tau_b) y_quiet: a low-pass of the flow innovation while the sinkage is at rest
+                x[_BIAS] = float(x[_BIAS]) + T / p.tau_flow_bias * y
             # K = P_xy / S;  x = x + K y;  P = P - K S K'
             K0, K1 = Pxy0 / S, Pxy1 / S
-            kf.x = np.array([[z_j + K0 * y], [zd_j + K1 * y]])
             P01 = Pzd - K0 * K1 * S
-            kf.P = np.array([[Pzz - K0 * K0 * S, P01], [P01, Pdd - K1 * K1 * S]])
-            S_all[j] = S
+            post = (z_j + K0 * y, zd_j + K1 * y, Pzz - K0 * K0 * S, P01, P01, Pdd - K1 * K1 * S)
+            imm.filters[j].set_state(*post)
+            posts.append(post)
+            m_hat.append(mh)
+            S_all.append(S)
             # Lambda_j = N(y; 0, S)
-            lik[j] = math.exp(-0.5 * y * y / S) / math.sqrt(2.0 * math.pi * S)
-        if p.tau_flow_bias > 0.0 and mu[QUIET] > p.flow_bias_mu_min and y_quiet is not None:
-            # b <- b + (T / tau_b) y_quiet: a low-pass of the flow innovation while the sinkage is at rest
-            x[_BIAS] = float(x[_BIAS]) + T / p.tau_flow_bias * y_quiet
-        imm.reweight(lik)
+            lik.append(math.exp(-0.5 * y * y / S) / math.sqrt(2.0 * math.pi * S))
+        imm.reweight(lik, posts[0], posts[1])
         # moment-matched predicted measurement: m^ = sum mu_j m^_j;  S = sum mu_j (S_j + (m^_j - m^)^2)
-        mix = float(np.dot(mu, m_hat))
-        S_mix = float(np.dot(mu, S_all + (m_hat - mix) ** 2))
+        mix = mu0 * m_hat[0] + mu1 * m_hat[1]
+        S_mix = mu0 * (S_all[0] + (m_hat[0] - mix) ** 2) + mu1 * (S_all[1] + (m_hat[1] - mix) ** 2)
         # NIS = (m - m^)^2 / S
         return (m - mix) ** 2 / S_mix
 
@@ -886,38 +1245,35 @@ class Estimator(Subsystem):
         """One-point initialisation from the first valid ultrasonic sample."""
         p = self.params
         # z = z_m, Var z = sigma_z^2;  z_dot = 0, Var z_dot = std_z_dot0^2;  no cross-covariance
-        xz = np.array([[z_m], [0.0]])
-        Pz = np.diag([p.sigma_z ** 2, p.std_z_dot0 ** 2])
+        Pzz, Pdd = p.sigma_z ** 2, p.std_z_dot0 ** 2
         if self.imm is not None:
-            for kf in self.imm.filters:
-                kf.x = xz.copy()
-                kf.P = Pz.copy()
             # the sample carries no information on the model (mu unchanged; the epoch is closed as one
             # without a sample):  x = sum_j mu_j x_j,  P = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)
-            self.imm._compute_state_estimate()
+            self.imm.reset_models(z_m, 0.0, Pzz, 0.0, 0.0, Pdd)
         else:
-            self._set_z_block(xz, Pz)
+            self._set_z_block(z_m, 0.0, Pzz, 0.0, 0.0, Pdd)
         self.z_initialised = True
 
-    def _set_z_block(self, xz: np.ndarray, Pz: np.ndarray) -> None:
+    def _set_z_block(self, z: float, z_dot: float, P_zz: float, P_zd: float, P_dz: float, P_dd: float) -> None:
         """Write ``[z, z_dot]`` and its covariance into the 5-state filter, zero cross-covariance."""
         f = self.filter
+        if self.params.filter_type == 0:
+            f.set_block_z(z, z_dot, P_zz, P_zd, P_dz, P_dd)  # its cross terms are zero by construction
+            return
         zs = slice(IZ, IZD + 1)  # [z, z_dot] are adjacent
-        if f.x.ndim == 2:
-            f.x[zs, 0] = xz[:, 0] if np.ndim(xz) == 2 else xz
-        else:
-            f.x[zs] = np.ravel(xz)
+        f.x[zs] = (z, z_dot)
+        Pz = np.array([[P_zz, P_zd], [P_dz, P_dd]])
         P = f.P.copy()
         P[zs, :] = 0.0
         P[:, zs] = 0.0
         P[zs, zs] = 0.5 * (Pz + Pz.T)
         f.P = P
 
-    def _publish(self, x: np.ndarray) -> None:
+    def _publish(self, x) -> None:
+        """The estimates, their standard deviations and the mode probability into the state ``x``."""
         f = self.filter
-        xf = np.ravel(f.x)
-        x[0:5] = xf
-        x[5:10] = np.sqrt(np.maximum(np.diag(f.P), 0.0))
+        x[_EST] = f.x.ravel().tolist()
+        x[_STD] = [math.sqrt(max(v, 0.0)) for v in f.P.diagonal().tolist()]
         x[_MU] = float(self.imm.mu[MANOEUVRE]) if self.imm is not None else 0.0
 
     @property
@@ -927,61 +1283,89 @@ class Estimator(Subsystem):
 
     def update_discrete(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
-        T = 1.0 / p.rate
         # estimator instant k = floor((t - t0)/T + eps)
-        k = math.floor((t - p.t0) / T + _EPS)
+        k = math.floor((t - p.t0) / self._T + _EPS)
         k_last = int(x[_K_EST])
         if k <= k_last or k < 0:
             return x
-        x = x.copy()
+        # work on Python floats: the state as a list (returned as a new array), the inputs read by name
+        x = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+        u = u.tolist() if isinstance(u, np.ndarray) else [float(v) for v in u]
         n_pred = k - k_last if k_last >= 0 else k
-        a_m = float(u[4]) if u[5] > 0.5 else float(np.ravel(self.filter.x)[IB])  # no IMU: a = b (v held)
+        # no IMU: a = b (v held)
+        a_m = u[_U_A] if u[_U_A_VALID] > 0.5 else self._filter_value(IB)
         if p.sinkage_model == 3:
             self._flow_balance(k, k_last, x, u)
         dz_p = 0.0
-        if p.sinkage_model in (2, 3) and u[9] > 0.5 and math.isfinite(u[8]):
-            p_m = float(u[8])
+        p_m = u[_U_P]
+        if p.sinkage_model in (2, 3) and u[_U_P_VALID] > 0.5 and math.isfinite(p_m):
             if x[_P_OK] > 0.5 and self.z_initialised:
                 # quasi-static sinkage increment of the pressure change since the last valid sample:
                 # dz = -A_C dp G(z) / ((W - A_C p) G'(z)), at the last combined sinkage estimate
-                dz_p = pressure_sinkage_increment(float(self.imm.x[0, 0]), p_m, p_m - float(x[_P_PREV]), p)
+                dz_p = pressure_sinkage_increment(float(self.imm.x[0, 0]), p_m, p_m - x[_P_PREV], p)
             x[_P_PREV], x[_P_OK], x[_K_P] = p_m, 1.0, float(k)
+        priors = ()  # the IMM models' priors while they are their current states
         for j in range(n_pred):
             if j > 0 and self.imm is not None:
-                self.imm.no_measurement()  # an instant passed without a sample: close its epoch
-            self._predict(a_m, dz_p if j == 0 else 0.0)
-        values = {"omega": (u[0], u[1]), "v": (u[2], u[3]), "z": (u[6], u[7])}
+                self.imm.no_measurement(*priors)  # an instant passed without a sample: close its epoch
+            priors = self._predict(a_m, dz_p if j == 0 else 0.0)
         z_epoch_closed = False  # every instant is one IMM epoch, closed by the update or without a sample
-        for j, m in enumerate(_MEAS):
+        for m, T_m, i_meas, i_valid, i_k, i_nis in self._meas:
             # sample index of the newest sample that has arrived (transport delay input_delay)
-            km = math.floor((t - p.t0 - p.input_delay) / (1.0 / self._rates[m]) + _EPS)
-            if km > int(x[_K_EST + 1 + j]):
-                x[_K_EST + 1 + j] = float(km)
-                z_m, valid = values[m]
-                if m == "omega" and abs(float(np.ravel(self.filter.x)[IV])) < p.v_min_encoder:
+            km = math.floor((t - p.t0 - p.input_delay) / T_m + _EPS)
+            if km > x[i_k]:
+                x[i_k] = float(km)
+                z_m, valid = u[i_meas], u[i_valid]
+                if m == "omega" and abs(self._filter_value(IV)) < p.v_min_encoder:
                     continue  # near standstill: slip ill-defined, the encoder would pin a wrong v
                 if valid > 0.5 and math.isfinite(z_m):
                     if m == "z" and not self.z_initialised:
-                        self._initialise_z(float(z_m))
+                        self._initialise_z(z_m)
+                        priors = ()
                         continue
-                    x[10 + j] = self._update(m, float(z_m))
+                    x[i_nis] = self._update(m, z_m)
                     z_epoch_closed = z_epoch_closed or m == "z"
                     # project the slip onto [slip_min, slip_max] (state constraint)
-                    xf = self.filter.x
-                    xi = float(np.ravel(xf)[II])
+                    xi = self._filter_value(II)
                     if not p.slip_min <= xi <= p.slip_max:
+                        xf = self.filter.x
                         if xf.ndim == 2:
                             xf[II, 0] = min(max(xi, p.slip_min), p.slip_max)
                         else:
                             xf[II] = min(max(xi, p.slip_min), p.slip_max)
         if self.imm is not None:
             if not z_epoch_closed:
-                self.imm.no_measurement()
+                self.imm.no_measurement(*priors)
             # the IMM's combined [z, z_dot] replaces the (decoupled) sinkage block of the EKF/UKF
-            self._set_z_block(self.imm.x, self.imm.P)
+            self._set_z_block(*self.imm.estimate())
         x[_K_EST] = float(k)
         self._publish(x)
-        return x
+        return np.array(x)
 
     def outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.array(x[:_N_OUT], dtype=float)
+
+
+#: positions of the states and inputs, by name
+_X = Estimator.index("states")
+_U = Estimator.index("inputs")
+_N_OUT = len(Estimator.outputs)
+
+
+def _block(names: tuple[str, ...]) -> slice:
+    """The slice of the states ``names`` (adjacent, in this order)."""
+    i = _X[names[0]]
+    if [_X[n] for n in names] != list(range(i, i + len(names))):
+        raise HeactvError(f"Estimator.states: {', '.join(names)} are not adjacent in this order")
+    return slice(i, i + len(names))
+
+
+#: the estimates and their standard deviations, in the order of the filter state [v, i, z, z_dot, b]
+_EST = _block(("v_hat", "slip_hat", "z_hat", "z_dot_hat", "bias_hat"))
+_STD = _block(("v_std", "slip_std", "z_std", "z_dot_std", "bias_std"))
+_MU, _NIS_FLOW, _BIAS, _FAN, _PLATE, _CMD_1 = (_X[n] for n in ("mu_manoeuvre", "nis_flow", "flow_bias_hat",
+                                                               "fan_speed_model", "plate_s_model", "fan_speed_cmd_in"))
+_K_EST, _P_PREV, _P_OK, _K_P, _CMD_2, _CMD_N = (_X[n] for n in ("k_est", "p_prev", "p_prev_ok", "k_p", "fan_cmd_prev2",
+                                                                "fan_cmd_count"))
+_U_A, _U_A_VALID, _U_P, _U_P_VALID, _U_CMD = (_U[n] for n in ("a_x_meas", "a_x_valid", "p_cushion_meas",
+                                                              "p_cushion_valid", "fan_speed_cmd"))
