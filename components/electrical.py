@@ -178,7 +178,12 @@ class Electrical(Subsystem):
                Signal("E_drawn", "J", "net energy delivered by the battery"),
                Signal("E_charged", "J", "energy delivered by the alternator"),
                Signal("E_drawn_Wh", "Wh", "E_drawn in watt-hours"),
-               Signal("battery_flat", "1", "1 when SOC <= 0 (track motors disconnected)"))
+               Signal("battery_flat", "1", "1 when SOC <= 0 (track motors disconnected)"),
+               # the track speed from the sprocket state, with no direct feedthrough: fed to the
+               # terrain's shear displacement, it keeps the loop sprocket speed -> soil shear ->
+               # traction -> sprocket torque free of a one-step lag in masters that read outputs
+               # right after doStep (docs/ssp.md, "The default system in libcosim")
+               Signal("v_track", "m/s", "track speed r_sprocket omega_sprocket (from the state: no feedthrough)"))
     _BUS = ("track_voltage_cmd", "P_fan_electric", "P_prop_electric")
     feedthrough = {"v_bus": _BUS, "i_batt": _BUS, "i_motor": _BUS, "tau_motor": _BUS,
                    "P_track_electric": _BUS, "P_track_mech": _BUS, "P_battery": _BUS}
@@ -278,4 +283,4 @@ class Electrical(Subsystem):
         return np.array([
             omega_s, b["v_bus"], b["i"], float(x[0]), b["v_oc"], b["i_m"], b["tau"], b["P_track"],
             2.0 * p.G * p.eta_g * b["tau"] * omega_s, b["v_bus"] * b["i"], b["P_charge"], float(x[3]),
-            float(x[4]), float(x[5]), float(x[4]) / 3600.0, b["flat"]])
+            float(x[4]), float(x[5]), float(x[4]) / 3600.0, b["flat"], p.r_sprocket * omega_s])

@@ -1,4 +1,6 @@
-"""Controller: designed poles, closed-loop settling, anti-windup, slip limiter, cushion, propeller, FMU."""
+"""Controller: designed poles, closed-loop settling, anti-windup, slip limiter, cushion, propeller, FMU
+(the sampled controller: commands held from the end of each step, no direct feedthrough), margins with
+the co-simulation's latencies."""
 from __future__ import annotations
 
 import importlib.util
@@ -250,9 +252,50 @@ fmu_path = build_module_fmu(FMU_NAME)
 def test_fmu_validates_and_declares_dependencies(fmu_path):
     assert validate_fmu(str(fmu_path)) == []
     deps = output_dependencies(fmu_path)
-    assert deps["track_voltage_cmd"] == sorted(["v", "slip"])
-    assert deps["fan_speed_cmd"] == ["z"]
-    assert deps["prop_voltage_cmd"] == sorted(["v", "p_cushion"])
+    # the FMU holds the commands of the end of each step: no output depends on an input
+    # (the component's feedthrough is the continuous law's, for the monolithic reference)
+    assert set(deps) == {s.name for s in Controller.outputs}
+    assert all(d == [] for d in deps.values()), deps
+
+
+def _held_reference(times, u):
+    """What the FMU outputs at t_k: the component's outputs at t_k evaluated with the inputs held over
+    the step that ended there (u_k-1; at t_0 the default inputs, set when initialization ended)."""
+    ctl = Controller()
+    x = ctl.initial_state()
+    out = np.empty((len(times), len(Controller.outputs)))
+    prev = ctl.default_inputs()
+    for k, t in enumerate(times):
+        out[k] = ctl.outputs_of(t, x, prev)
+        if k + 1 < len(times):
+            x = ctl.advance(t, times[k + 1] - t, x, u[k])
+            prev = u[k]
+    return out
+
+
+def test_fmu_holds_the_commands_of_the_end_of_each_step(fmu_path):
+    """Setting inputs does not change the outputs; the next step's end does, with the inputs held
+    over that step: the command computed from one step's inputs acts over the next step."""
+    slave, vrs, _ = open_slave(fmu_path, "ctl_hold")
+    try:
+        ins = [vrs[s.name] for s in Controller.inputs]
+        outs = [vrs[s.name] for s in Controller.outputs]
+        u1 = [2.0, 0.01, 0.068, 900.0, 12.2]
+        u2 = [1.0, 0.05, 0.080, 2500.0, 11.5]
+        y0 = slave.getReal(outs)
+        slave.setReal(ins, u2)
+        assert slave.getReal(outs) == y0                   # held from the end of initialization
+        slave.setReal(ins, u1)
+        slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=5.0)
+        y1 = slave.getReal(outs)
+        slave.setReal(ins, u2)
+        assert slave.getReal(outs) == y1                   # no direct feedthrough
+        ctl = Controller()
+        x = ctl.advance(0.0, 5.0, ctl.initial_state(), np.array(u1))
+        np.testing.assert_allclose(y1, ctl.outputs_of(5.0, x, np.array(u1)), rtol=0, atol=1e-12)
+        assert y1 != list(ctl.outputs_of(5.0, x, np.array(u2)))   # the feedthrough the FMU does not have
+    finally:
+        free(slave)
 
 
 def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path):
@@ -260,7 +303,7 @@ def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path):
     u = np.column_stack([np.minimum(0.45 * times, 2.6), 0.01 + 0.02 * np.sin(times),
                          0.06 + 0.02 * np.sin(0.7 * times), 1500 + 500 * np.sin(times),
                          12.0 - 0.5 * np.sin(2 * times)])
-    ref = simulate(Controller(), times, u)
+    ref = _held_reference(times, u)
     slave, vrs, _ = open_slave(fmu_path, "ctl")
     try:
         first, again, third = replay_from_saved_state(slave, vrs, Controller, times, u, k_save=250)
@@ -269,3 +312,22 @@ def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path):
     np.testing.assert_allclose(first, ref, rtol=0, atol=1e-12)
     assert np.array_equal(again, first)
     assert np.array_equal(third, first)
+
+
+def test_sampled_loops_keep_their_margins_with_the_cosimulation_latency():
+    """The design's sampling check (docs/control_design.py digital_check): the loops as the FMU runs
+    them at the 10 ms step (the PI integrates the held error, the command of the end of the step is
+    held: C(z) = kp z^-1 + ki T / (z - 1)) on the ZOH-discretised full models, with a measurement
+    latency of 0 (Gauss-Seidel) to 2 steps (Jacobi: libcosim, ecos), keep their margins: the gains
+    need no re-design for the sample delay."""
+    d = _design()
+    cp = ControllerParams()
+    sd = d.speed_design(cp)
+    chk = d.digital_check(cp, sd, d.slip_design(cp, sd), d.cushion_design(cp))
+    assert set(chk) == {"speed", "cushion", "slip"}
+    for lat in (0, 1, 2):
+        sp, cu, sl = chk["speed"][lat], chk["cushion"][lat], chk["slip"][lat]
+        assert max(sp["max_pole"], cu["max_pole"], sl["max_pole"]) < 1.0
+        assert sp["pm"] > 75.0 and sp["gm"] > 7.5       # continuous design: PM 90.7 deg, GM inf
+        assert cu["pm"] > 80.0 and cu["gm"] > 5.0       # continuous design: PM 87.2 deg, GM 6.9
+        assert sl["gm"] > 2.5 and sl["max_pole"] < 0.8  # static loop gain 0.5

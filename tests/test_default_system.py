@@ -37,9 +37,11 @@ def test_parameters_from_one_place():
                                                                 s.z_sigma, s.a_x_sigma)
     assert (e.rate_v, e.rate_omega, e.rate_z) == (s.v_rate, s.omega_sprocket_rate, s.z_rate)
     assert e.q_bias == s.a_x_bias_q and e.t0 == s.t0
-    assert e.input_delay == 0.0  # Gauss-Seidel, the default: a sample reaches the estimator in its step
+    # the timing right under every master (a sample one step later, as any Jacobi delivers it):
+    # the exported system is run after-step by libcosim and ecos whatever its annotation says
+    assert e.input_delay == SCENARIO["step_s"]
     ej = EstimatorParams(**estimation_parameters(SCENARIO, algorithm="jacobi")["estimator"])
-    assert ej.input_delay == SCENARIO["step_s"]  # Jacobi: one communication step later
+    assert ej.input_delay == SCENARIO["step_s"]
 
 
 def test_no_algebraic_loop(system):
@@ -80,12 +82,12 @@ def test_build_runs_in_a_child_process_and_reports_its_failure(tmp_path):
 
 
 def test_estimator_timing_follows_the_algorithm(system):
-    """The default system built for an algorithm and step gives the estimator that algorithm's
-    input_delay and fan_cmd_lag (the rule of heactv.system.vehicle.timing, applied once, where the
-    system is built); a value the user sets afterwards is kept."""
+    """The default system built for an algorithm and step gives the estimator the input_delay and
+    fan_cmd_lag of the rule of heactv.system.vehicle.timing (applied once, where the system is
+    built): one step and 2 under every algorithm; a value the user sets afterwards is kept."""
     est = system.components["estimator"].parameters
     assert system.experiment.algorithm == "gauss-seidel"
-    assert est["input_delay"] == 0.0 and est["sinkage_model"] == 3 and est["fan_cmd_lag"] == 1
+    assert est["input_delay"] == SCENARIO["step_s"] and est["sinkage_model"] == 3 and est["fan_cmd_lag"] == 2
     j = default_system(algorithm="jacobi", step=0.005)
     assert j.experiment.algorithm == "jacobi" and j.experiment.step == 0.005
     assert j.components["estimator"].parameters["input_delay"] == 0.005

@@ -38,7 +38,9 @@ CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("vehicle.slip", "terrain.slip"),
     ("vehicle.v", "terrain.v"),
     # terrain's shear-displacement state needs the track speed (not in the architecture table)
-    ("vehicle.v_track", "terrain.v_track"),
+    # from the electrical system's sprocket state, not vehicle.v_track (r times the vehicle's
+    # input omega_sprocket, a direct feedthrough): see docs/ssp.md, "The default system in libcosim"
+    ("electrical.v_track", "terrain.v_track"),
     ("plenum.F_lift", "terrain.F_cushion"),
     ("terrain.F_traction", "vehicle.F_traction"),
     ("terrain.R_motion", "vehicle.R_motion"),
@@ -66,7 +68,11 @@ CONTROLLER_CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("electrical.v_bus", "controller.v_bus"),
 )
 
-#: components added by ``estimation=True``
+#: components added by ``estimation=True``.  Declared after the plant and the controller, which
+#: is their Gauss-Seidel order (the system is one strongly connected group: declaration order,
+#: :func:`heactv.system.engine.graph.gauss_seidel_order`): under Gauss-Seidel the sensors sample
+#: the plant's state of the end of the step and the estimator receives those samples in the same
+#: step (:mod:`heactv.system.vehicle.timing`).
 ESTIMATION_COMPONENTS: tuple[str, ...] = ("sensors", "estimator")
 
 #: docs/architecture.md, "Controller, sensors, estimator": the truth into the sensors
@@ -167,8 +173,10 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
 
     Shared quantities (sigmas, rates, accelerometer noise and bias random walk, t0, the
     sprocket radius of the vehicle) come from one place, so the estimator's models match
-    the sensors.  The estimator's ``input_delay`` and ``fan_cmd_lag`` follow ``algorithm`` and
-    ``step`` (default: the scenario's; :func:`heactv.system.vehicle.timing.estimator_timing`).
+    the sensors.  The estimator's ``input_delay`` and ``fan_cmd_lag`` come from the timing rule
+    (:func:`heactv.system.vehicle.timing.estimator_timing`) for ``algorithm`` and ``step``
+    (default: the scenario's): ``step`` and ``2`` for every algorithm and output sampling, so
+    that the system is right in any master, also when exported to SSP.
     """
     from heactv.components.sensors import SOURCES
     from heactv.components.vehicle import VehicleParams
@@ -198,7 +206,8 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
         "sigma_a": sig["a_x"], "rate_v": rate["v"], "rate_omega": rate["omega_sprocket"],
         "rate_z": rate["z"], "q_bias": a_x_bias_q,
         "q_slip": float(est["q_slip"]), "q_z": float(est["q_z"]),
-        # when a sensor sample reaches the estimator: same step (Gauss-Seidel) or next (Jacobi)
+        # when a sensor sample and a fan command reach the estimator: the values exact under Jacobi
+        # (either output sampling; libcosim, ecos), safe under Gauss-Seidel (timing.py)
         **estimator_timing(algorithm or scenario["algorithm"], float(step or scenario["step_s"])),
         # the quasi-static load balance of the pressure input (sinkage_model 2) with the plant's
         # weight, cushion area, track geometry and base soil (only its m_m/k_p enters)
@@ -248,7 +257,10 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
 
     Its experiment is the scenario's (Gauss-Seidel at 10 ms, stop at ``vehicle.x >= 50``) with
     ``algorithm`` and ``step`` in place of the scenario's when given; the estimator's timing
-    parameters follow that experiment (:mod:`heactv.system.vehicle.timing`).
+    parameters come from :mod:`heactv.system.vehicle.timing` and are the same for every
+    algorithm and output sampling, so the system exported to SSP is right in a master that runs
+    it as Jacobi with the outputs read after ``fmi2DoStep`` (libcosim, ecos) whatever its
+    annotation says.
 
     ``estimation=True`` (default): with the ``sensors`` and ``estimator`` FMUs; the
     controller reads ``estimator.v_hat/slip_hat/z_hat`` and ``sensors.p_cushion_meas/
@@ -259,7 +271,7 @@ def default_system(build_dir: str | Path | None = None, *, build: bool = True,
     A connection of the table whose variable the built FMU does not offer is refused
     (FMUFileError); with ``strict=False`` it is left out with a warning (for trying out
     replacement FMUs that lack a variable).  The system has no algebraic loop (the
-    controller samples v_bus).
+    controller FMU holds its commands: no direct feedthrough).
     """
     import warnings
     from ..engine.fmu import load_fmu
