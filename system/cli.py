@@ -1,14 +1,18 @@
 """``heactv`` command line: build FMUs, inspect, run, export SSP, compare, plot.
 
-Bad input (missing file, not a zip, invalid SSD, unknown component or variable,
-non-numeric value, step <= 0, stop <= start) prints ONE line on stderr naming what and
-where and exits with status 2 (a traceback only with ``--debug``).  A failed simulation
-exits with 1 (status "failed" in the summary, the results kept); SIGINT/SIGTERM during a
-run flushes and closes the results and exits with 130 (status "interrupted").
+Exit status: 0 done; 1 a failed simulation (status "failed" in the summary, the results so far
+kept); 2 bad input: ONE line on stderr naming what and where (missing file, not a zip, invalid
+SSD, unknown component or variable, a value that does not convert, step <= 0, stop <= start, an
+output path that cannot be written...; a traceback only with ``--debug``); 128 + N after signal N
+(130 SIGINT, 143 SIGTERM, 129 SIGHUP) at any moment: one line, status "interrupted", the rows so
+far kept.  Every output file is written under a temporary name beside it and renamed into
+place when whole (:mod:`heactv.system.engine.results`), and output paths are checked before
+any work (docs/reliability.md).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -16,11 +20,10 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from ..components.errors import HeactvError
-from .engine.run import isolate_option
-from .engine.errors import ParameterValueError, SimulationError, UsageError
+from .engine.errors import FMUFileError, ParameterValueError, SimulationError, UsageError
 
 __all__ = ["main"]
 
@@ -29,34 +32,244 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2
-        self.exit(EXIT_USAGE, f"heactv: error: {message}\n")
+        self.exit(EXIT_USAGE, f"heactv: error: {' '.join(message.split())}\n")
+
+
+# ----------------------------------------------------------------------------------------
+# signals
+# ----------------------------------------------------------------------------------------
+#: the signals that end a command cleanly (exit 128 + N)
+HANDLED_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None))
+                        if s is not None)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A signal ended the command before or between runs (``signum``)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _signal_name(signum: int | None) -> str:
+    try:
+        return signal.Signals(signum).name
+    except (ValueError, TypeError):
+        return f"signal {signum}"
+
+
+class _Signals:
+    """SIGINT, SIGTERM and SIGHUP for a whole command; :func:`main` installs it first.
+
+    What a signal does depends on the phase: during a run (a handler pushed with
+    :meth:`during`, e.g. the master's ``interrupt``) it asks the run to stop after the current
+    step, so the run ends with status "interrupted" and its rows so far; while results are
+    written (:meth:`deferred`) it is noted and acted on once the files are whole; otherwise
+    (imports, reading the inputs, checks: nothing written yet) it raises :class:`Interrupted`
+    at once.  The first signal decides the exit status (128 + its number).  An FMU that installs
+    its own handlers cannot switch these off: :meth:`ensure` (called at every communication
+    point) puts them back.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._during: list[Callable[[int], bool]] = []
+        self._defer = 0
+        self._saved: dict[int, Any] = {}
+
+    def handler(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+        for fn in reversed(self._during):
+            if fn(signum):
+                return
+        if self._defer:
+            return
+        raise Interrupted(signum)
+
+    def install(self) -> None:
+        self.signum = None
+        self._during.clear()
+        self._defer = 0
+        for s in HANDLED_SIGNALS:
+            try:
+                self._saved[s] = signal.signal(s, self.handler)
+            except (ValueError, OSError):  # not the main thread: leave the signals alone
+                pass
+
+    def restore(self) -> None:
+        for s, h in self._saved.items():
+            try:
+                signal.signal(s, h if h is not None else signal.SIG_DFL)
+            except (ValueError, OSError, TypeError):
+                pass
+        self._saved.clear()
+
+    def _ours(self, h: Any) -> bool:
+        seen = 0
+        while h is not None and seen < 8:
+            if getattr(h, "__self__", None) is self and getattr(h, "__func__", None) is _Signals.handler:
+                return True
+            h = getattr(h, "heactv_isolation_prev", None)   # isolation's counting wrapper of ours
+            seen += 1
+        return False
+
+    def ensure(self) -> None:
+        """Our handlers back where something (an FMU) replaced them."""
+        if not self._saved:
+            return
+        for s in self._saved:
+            try:
+                if not self._ours(signal.getsignal(s)):
+                    signal.signal(s, self.handler)
+            except (ValueError, OSError):
+                pass
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[None]:
+        """Our handlers inside the block (already there under :func:`main`; a caller of
+        :func:`_execute` without main gets them for the run)."""
+        if self._saved:
+            yield
+            return
+        self.install()
+        try:
+            yield
+        finally:
+            self.restore()
+
+    @contextlib.contextmanager
+    def during(self, fn: Callable[[int], bool]) -> Iterator[None]:
+        """``fn(signum) -> handled`` decides what a signal does inside the block."""
+        self._during.append(fn)
+        try:
+            yield
+        finally:
+            self._during.remove(fn)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Signals inside the block are noted (``signum``), not raised: files are being written."""
+        self._defer += 1
+        try:
+            yield
+        finally:
+            self._defer -= 1
+
+    def hold(self) -> None:
+        """From now on every signal is only noted (the command is over, its outputs are whole)."""
+        self._during.clear()
+        self._defer += 1
+
+    def exit_code(self) -> int | None:
+        return None if self.signum is None else 128 + int(self.signum)
+
+
+_SIGNALS = _Signals()
+
+
+def received_signal() -> int | None:
+    """The first SIGINT/SIGTERM/SIGHUP the current command received (None: none)."""
+    return _SIGNALS.signum
+
+
+class _Warnings:
+    """Every warning printed once as ``heactv: warning: ...``, whether it comes through
+    ``warnings`` or the ``heactv`` loggers (the engine reports some through both)."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+
+    def emit(self, message: Any) -> None:
+        text = " ".join(str(message).split())
+        if text in self.seen:
+            return
+        self.seen.add(text)
+        print(f"heactv: warning: {text}", file=sys.stderr)
+
+    def showwarning(self, message, category, filename, lineno, file=None, line=None) -> None:
+        self.emit(message)
+
+
+def _install_warnings() -> Callable[[], None]:
+    import logging
+    import warnings
+    w = _Warnings()
+    old_show = warnings.showwarning
+    warnings.showwarning = w.showwarning
+
+    class _Handler(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            try:
+                w.emit(record.getMessage())
+            except Exception:  # noqa: BLE001 - a log line must never end the command
+                pass
+
+    logger = logging.getLogger("heactv")
+    handler = _Handler(logging.WARNING)
+    logger.addHandler(handler)
+    old_propagate = logger.propagate
+    logger.propagate = False
+
+    def undo() -> None:
+        warnings.showwarning = old_show
+        logger.removeHandler(handler)
+        logger.propagate = old_propagate
+    return undo
 
 
 # ----------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------
 def _parse_value(text: str, where: str) -> Any:
+    """A ``--set`` value as given (converted by the variable's type: :func:`convert_value`);
+    a number that is not finite is refused here."""
     s = text.strip()
-    if s.lower() in ("true", "false"):
-        return s.lower() == "true"
     try:
         v = float(s)
     except ValueError:
-        raise UsageError(f"{where}: value {text!r} is not a number") from None
+        return s
     if not math.isfinite(v):
         raise UsageError(f"{where}: value {text!r} is not a finite number")
-    return int(v) if s.lstrip("+-").isdigit() else v
+    return s
 
 
-def _positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
+def _number(text: str, *, low: float | None = None, strict: bool = True) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    if low is not None and (v <= low if strict else v < low):
+        raise argparse.ArgumentTypeError(f"must be a finite number {'>' if strict else '>='} {low:g}, "
+                                         f"got {text!r}")
     return v
+
+
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    return _number(text, low=0.0)
+
+
+def _whole(text: str, low: int) -> int:
+    try:
+        v = int(text.strip(), 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < low:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= {low}, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    return _whole(text, 1)
+
+
+def _nonnegative_int(text: str) -> int:
+    """argparse type: a whole number >= 0."""
+    return _whole(text, 0)
 
 
 def _parse_assignments(items: Sequence[str] | None, what: str) -> list[tuple[str, str]]:
@@ -98,9 +311,20 @@ def _apply_sets(system, sets: list[tuple[str, str]]) -> None:
 
 
 def _apply_replaces(system, reps: list[tuple[str, str]]) -> None:
+    """``--replace`` each component's FMU; an FMU that cannot be read (not an FMU, no binary for
+    this platform, ...) is one line naming the component."""
     from .engine.checks import check_replacement
     for comp, path in reps:
-        check_replacement(system, comp, path)
+        try:
+            check_replacement(system, comp, path)
+        except FMUFileError as exc:
+            raise UsageError(f"--replace {comp}={path}: component {comp!r}: {exc}") from None
+
+
+def _check_outputs(outputs: dict[str, Any], inputs: Sequence[Any] = (), folders: dict[str, Any] | None = None
+                   ) -> None:
+    from .engine.results import check_outputs
+    check_outputs(outputs, inputs, folders=folders)
 
 
 class _Progress:
@@ -126,6 +350,23 @@ class _Progress:
         self.stream.flush()
 
 
+class _Watch:
+    """The master's progress callback: the progress bar (when there is one), and our signal
+    handlers kept installed (an FMU may replace them; checked at every communication point)."""
+
+    def __init__(self, bar: _Progress | None = None):
+        self.bar = bar
+
+    def __call__(self, t: float, start: float, stop: float) -> None:
+        _SIGNALS.ensure()
+        if self.bar is not None:
+            self.bar(t, start, stop)
+
+    def done(self) -> None:
+        if self.bar is not None:
+            self.bar.done()
+
+
 def _fmt_val(v: Any) -> str:
     if v is None:
         return "-"
@@ -139,6 +380,19 @@ def _summary_table(summary: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{w}}  {_fmt_val(v)}" for k, v in summary.items())
 
 
+_SUMMARY_COLUMNS: frozenset[str] | None = None
+
+
+def summary_columns() -> frozenset[str]:
+    """The recorded columns the run summary reads (so a run keeps only these in memory)."""
+    global _SUMMARY_COLUMNS
+    if _SUMMARY_COLUMNS is None:
+        from .engine.results import columns_read_by
+        from .vehicle.summary import summarize
+        _SUMMARY_COLUMNS = columns_read_by(lambda c: summarize(c, "completed", 2))
+    return _SUMMARY_COLUMNS
+
+
 # ----------------------------------------------------------------------------------------
 # commands
 # ----------------------------------------------------------------------------------------
@@ -149,6 +403,7 @@ def cmd_build_fmus(args) -> int:
     for n in names:
         if n not in SHIMS:
             raise UsageError(f"unknown FMU {n!r}; known: {', '.join(SHIMS)}")
+    _check_outputs({}, folders={"--out": out})
     for n in names:
         p = build_fmu(n, out)
         print(p)
@@ -196,106 +451,182 @@ def cmd_inspect(args) -> int:
     return EXIT_OK
 
 
+def _check_span(experiment, where: str) -> None:
+    """A fixed-step run shorter than one step would make no step: refused."""
+    ex = experiment
+    if ex.step is None or ex.algorithm == "adaptive":
+        return
+    span = ex.stop_time - ex.start_time
+    if 0 < span < ex.step * (1 - 1e-9):
+        raise UsageError(f"{where}: stop - start = {span!r} s is shorter than one step ({ex.step!r} s): "
+                         f"the run would make no step")
+
+
 def _run_system(system, args, out: Path | None, progress: bool, record=None):
     """The master for ``system`` under its experiment with the command line's changes."""
     from .engine.run import RunOptions, make_master
     experiment = system.experiment.replace(**_experiment_overrides(args))
+    _check_span(experiment, system.source or system.name)
+    if record is not None:
+        record = list(dict.fromkeys(record))   # a name given twice is one column
     isolate = getattr(args, "isolate", None)
     if isolate not in (None, "all"):
         for name in isolate:
             system.component(name)   # an unknown name: one line naming it
     if getattr(args, "step_timeout", None) is not None and isolate is None:
         raise UsageError("--step-timeout bounds the FMI calls of isolated FMUs: give --isolate too")
-    options = RunOptions(out=out, record=record, progress=_Progress() if progress else None,
+    options = RunOptions(out=out, record=record, progress=_Watch(_Progress() if progress else None),
                          fmi_log=getattr(args, "fmi_log", None), h_min=getattr(args, "h_min", None),
                          h_max=getattr(args, "h_max", None), isolate=isolate,
-                         step_timeout=getattr(args, "step_timeout", None))
+                         step_timeout=getattr(args, "step_timeout", None),
+                         realtime=getattr(args, "realtime", None),
+                         # the rows go to the CSV; in memory only what the summary reads
+                         memory_columns=sorted(summary_columns()))
     return make_master(system, experiment, options)
 
 
+def _instantiation_failure(m, exc: FMUFileError) -> bool:
+    """An FMU that failed in fmi2Instantiate (its constructor raised, a child process died while
+    instantiating) once the system was read and checked: a failed run, not bad input."""
+    return bool(m.result.columns) and "fmi2Instantiate" in str(exc)
+
+
+def _naming_component(m, exc: BaseException) -> str:
+    """The message of an FMU error with the component it concerns (found by its FMU's path)."""
+    msg = " ".join(str(exc).split())
+    if "component '" in msg:
+        return msg
+    names = [n for n, c in m.system.components.items() if str(c.fmu) and str(c.fmu) in msg]
+    return f"component {names[0]!r}: {msg}" if len(names) == 1 else msg
+
+
 def _execute(m) -> tuple[Any, str | None]:
-    """Run with SIGINT/SIGTERM turned into a clean interrupt."""
-    old = {}
-
-    def handler(signum, frame):
-        m.interrupted_by = signum
+    """Run ``m``: a signal asks it to stop after the current step (status "interrupted"); an
+    FMU failure gives status "failed" and its message."""
+    def stop(signum: int) -> bool:
+        if getattr(m, "interrupted_by", None) is None:
+            m.interrupted_by = signum
         m.interrupt()
+        return True
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            old[sig] = signal.signal(sig, handler)
-        except (ValueError, OSError):  # not the main thread
-            pass
     err = None
-    try:
+    with _SIGNALS.installed(), _SIGNALS.during(stop):
+        if _SIGNALS.signum is not None:   # noted just before the run: it stops at its first point
+            stop(_SIGNALS.signum)
         try:
             res = m.run()
         except ParameterValueError:
             raise  # bad input (exit 2), not a failed run
         except SimulationError as exc:
-            res, err = exc.result if hasattr(exc, "result") else m.result, str(exc)
-        except KeyboardInterrupt:
+            res, err = getattr(exc, "result", None) or m.result, " ".join(str(exc).split())
+        except FMUFileError as exc:
+            if not _instantiation_failure(m, exc):
+                raise FMUFileError(_naming_component(m, exc)) from None
+            res, err = m.result, _naming_component(m, exc)
+            res.status, res.reason = "failed", err
+        except KeyboardInterrupt as exc:  # e.g. an isolated FMU's pending call ended by the signal
             res = m.result
             res.status = "interrupted"
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
-        if m.progress is not None:
-            m.progress.done()
+            if getattr(m, "interrupted_by", None) is None:
+                m.interrupted_by = getattr(exc, "signum", None) or _SIGNALS.signum or signal.SIGINT
+        finally:
+            if m.progress is not None and hasattr(m.progress, "done"):
+                m.progress.done()
     return res, err
 
 
 def _summary_of(res) -> dict[str, Any]:
     from .vehicle.summary import summarize
-    cols = {c: res.column(c) for c in res.columns} if res.memory is not None else {}
+    cols = {c: res.column(c) for c in res.kept_columns()}
     s = summarize(cols, res.status, res.steps)
     s["wall_time_s"] = res.wall_time_s
+    realtime = res.realtime   # --realtime: the pacing's overruns
+    if realtime is not None:
+        s["realtime_factor"] = realtime["factor"]
+        s["realtime_overruns"] = realtime["overruns"]
+        s["realtime_worst_lateness_s"] = realtime["worst_lateness_s"]
     return s
 
 
+def _rows_of(res) -> int | None:
+    return len(res.memory) if res.memory is not None else None
+
+
+def _write_json(path: Path, data: Any) -> None:
+    from .engine.results import atomic_write
+    with atomic_write(path) as f:
+        f.write(json.dumps(data, indent=2) + "\n")
+
+
+def _interrupt_code(m, res) -> int:
+    return 128 + int(getattr(m, "interrupted_by", None) or _SIGNALS.signum or signal.SIGINT)
+
+
 def cmd_run(args) -> int:
-    system = _load_system(args.system, args)
-    _apply_replaces(system, _parse_assignments(args.replace, "--replace"))
-    _apply_sets(system, _parse_assignments(args.set, "--set"))
+    reps = _parse_assignments(args.replace, "--replace")
+    sets = _parse_assignments(args.set, "--set")
     out = Path(args.out)
+    summary_path = None if args.summary_json in (None, "-") else Path(args.summary_json)
+    _check_outputs({"--out": out, "--summary-json": summary_path}, [args.system, *(p for _, p in reps)])
+    system = _load_system(args.system, args)
+    _apply_replaces(system, reps)
+    _apply_sets(system, sets)
     m = _run_system(system, args, out, progress=sys.stderr.isatty() and not args.quiet,
                     record=args.record or None)
-    res, err = _execute(m)
-    summary = _summary_of(res)
-    if err:
-        summary["reason"] = err
-    elif res.reason:
-        summary["reason"] = res.reason
-    if args.summary_json == "-":
-        json.dump(summary, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-        if not args.quiet:
-            print(_summary_table(summary), file=sys.stderr)
-    else:
-        if args.summary_json:
-            Path(args.summary_json).write_text(json.dumps(summary, indent=2) + "\n")
-        if not args.quiet:
-            print(_summary_table(summary))
-            print(f"results: {out}")
-    if err:
-        print(f"heactv: simulation failed: {err}", file=sys.stderr)
-        return EXIT_FAILED
-    if res.status == "interrupted":
-        print(f"heactv: interrupted at t={res.end_time:g} s; results kept in {out}", file=sys.stderr)
-        return 128 + getattr(m, "interrupted_by", signal.SIGINT)  # 130 SIGINT, 143 SIGTERM
+    # a signal during the run stops it (its rows kept); from the run's end on it is noted and the
+    # results are finished first (no gap between the two)
+    with _SIGNALS.deferred():
+        res, err = _execute(m)
+        summary = _summary_of(res)
+        if err:
+            summary["reason"] = err
+        elif res.reason:
+            summary["reason"] = res.reason
+        rows = _rows_of(res)
+        where = str(out) if rows else f"none written ({out} untouched: the run ended before its first step)"
+        if args.summary_json == "-":
+            json.dump(summary, sys.stdout, indent=2)
+            sys.stdout.write("\n")
+            if not args.quiet:
+                print(_summary_table(summary), file=sys.stderr)
+        else:
+            if summary_path is not None:
+                _write_json(summary_path, summary)
+            if not args.quiet:
+                print(_summary_table(summary))
+                print(f"results: {where}")
+        if err:
+            print(f"heactv: simulation failed: {err}", file=sys.stderr)
+            return EXIT_FAILED
+        if res.status == "interrupted":
+            print(f"heactv: interrupted ({_signal_name(getattr(m, 'interrupted_by', None))}) at "
+                  f"t={res.end_time:g} s; results {'kept in ' + str(out) if rows else where}", file=sys.stderr)
+            return _interrupt_code(m, res)
+    if _SIGNALS.signum is not None:   # after the run, while writing: the results are whole
+        print(f"heactv: interrupted ({_signal_name(_SIGNALS.signum)}) after the run; its results are "
+              f"complete in {out}", file=sys.stderr)
+        return _SIGNALS.exit_code()
     return EXIT_OK
 
 
 def cmd_export_ssp(args) -> int:
-    from .engine.ssp import export_ssp
+    from .engine.results import atomic_path
+    from .engine.ssp import export_ssp, write_osp_config
+    out = Path(args.out)
+    osp_path = out.with_name("OspSystemStructure.xml")
+    _check_outputs({"--out": out, "--osp": osp_path if args.osp else None}, [args.system])
     system = _load_system(args.system, args)
     system.experiment = system.experiment.replace(algorithm=args.algorithm, step=args.step).check(
         system.source or system.name)
     _apply_sets(system, _parse_assignments(args.set, "--set"))
-    p = export_ssp(system, Path(args.out), osp=args.osp)
-    print(p)
-    if args.osp:
-        print(p.with_name("OspSystemStructure.xml"))
+    with _SIGNALS.deferred():
+        with atomic_path(out) as tmp:
+            export_ssp(system, tmp)
+        print(out)
+        if args.osp:   # FMU paths relative to its folder: written there, under a temporary name
+            with atomic_path(osp_path) as tmp:
+                write_osp_config(system, tmp)
+            print(osp_path)
     return EXIT_OK
 
 
@@ -315,27 +646,49 @@ def cmd_fmu_env(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .engine.results import read_csv
+    from .engine.results import read_csv, staged_folder, staged_name
     from .vehicle.plots import plot_results
     p = Path(args.results)
     if not p.is_file():
         raise UsageError(f"results file not found: {p}")
+    folder = Path(args.out or p.parent)
+    _check_outputs({}, [p], folders={"--out": folder})
     try:
         data = read_csv(p)
     except (ValueError, StopIteration) as exc:
         raise UsageError(f"{p}: not a heactv result CSV ({exc})") from None
-    for f in plot_results({p.stem: data}, Path(args.out or p.parent), prefix=f"{p.stem}_"):
+    with staged_folder(folder) as stage:
+        written = [staged_name(f, stage, folder) for f in plot_results({p.stem: data}, stage, prefix=f"{p.stem}_")]
+    for f in written:
         print(f)
     return EXIT_OK
 
 
+class _Rewrite:
+    """A text stream that shows the paths of a staging folder as their final ones."""
+
+    def __init__(self, stream, old: str, new: str):
+        self._stream, self._old, self._new = stream, old, new
+
+    def write(self, text: str) -> int:
+        return self._stream.write(text.replace(self._old, self._new))
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def cmd_compare(args) -> int:
     """The validation report of an FMU swap (:mod:`.studies.compare`, docs/compare.md), each
-    system run like ``heactv run`` does."""
+    system run like ``heactv run`` does; the CSVs, compare.json and the plots are written in a
+    staging folder and renamed into ``--out`` (a failed or interrupted comparison delivers the
+    CSVs of its runs)."""
+    from .engine.results import staged_folder
     from .studies.compare import DEFAULT_TOP, RunOutcome, swap_report
     reps = _parse_assignments(args.replace, "--replace")
     if not reps:
         raise UsageError("compare needs at least one --replace component=PATH.fmu")
+    folder = Path(args.out)
+    _check_outputs({}, [args.system, *(p for _, p in reps)], folders={"--out": folder})
     systems = {"baseline": _load_system(args.system, args), "swapped": _load_system(args.system, args)}
     _apply_replaces(systems["swapped"], reps)
 
@@ -344,12 +697,20 @@ def cmd_compare(args) -> int:
         res, err = _execute(m)
         return RunOutcome(res, err, _summary_of(res), getattr(m, "interrupted_by", None))
 
-    return swap_report(systems, reps, Path(args.out), run, experiment_changes=_experiment_overrides(args),
-                       top=getattr(args, "top", DEFAULT_TOP))
+    with staged_folder(folder, keep_on_error=lambda f: f.suffix == ".csv") as stage:
+        old_out, old_err = sys.stdout, sys.stderr
+        sys.stdout, sys.stderr = _Rewrite(old_out, str(stage), str(folder)), _Rewrite(old_err, str(stage), str(folder))
+        try:
+            code = swap_report(systems, reps, stage, run, experiment_changes=_experiment_overrides(args),
+                               top=getattr(args, "top", DEFAULT_TOP))
+        finally:
+            sys.stdout, sys.stderr = old_out, old_err
+    return code
 
 
 # ----------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    from .engine.run import isolate_option
     p = _Parser(prog="heactv", description="heactv co-simulation (FMI 2.0 / SSP 1.0)")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -362,9 +723,10 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file", help="an .fmu, or a system (.ssp archive, its folder, or .ssd)")
 
     def run_opts(r, with_out=True):
-        r.add_argument("--stop-time", type=float, dest="stop_time",
+        r.add_argument("--stop-time", type=_positive_float, dest="stop_time",
                        help="stop time [s] (default: the system's experiment)")
-        r.add_argument("--step", type=float, help="communication step [s] (default: the system's experiment)")
+        r.add_argument("--step", type=_positive_float,
+                       help="communication step [s] (default: the system's experiment)")
         r.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "adaptive"], default=None,
                        help="default: the system's own (the default scenario: gauss-seidel; an SSP "
                             "without the heactv annotation: jacobi)")
@@ -372,6 +734,9 @@ def build_parser() -> argparse.ArgumentParser:
                        dest="output_sampling",
                        help="when outputs are read: consistent with the inputs just set (default), or "
                             "right after doStep (libcosim's and ecos' semantics)")
+        r.add_argument("--realtime", type=_positive_float, nargs="?", const=1.0, default=None, metavar="FACTOR",
+                       help="pace the steps to the wall clock (FACTOR simulated seconds per wall second, "
+                            "default 1); the summary reports the overruns")
         r.add_argument("--isolate", type=isolate_option, metavar="COMPONENT[,COMPONENT...]|all",
                        help="run these components' FMUs each in a child process (crash and hang isolation; "
                             "docs/isolation.md)")
@@ -382,9 +747,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "them; none named: all it declares); default: only the status categories")
         r.add_argument("--iterate-loops", action="store_true", dest="iterate_loops",
                        help="iterate algebraic loops (fixed point on FMU state) instead of refusing them")
-        r.add_argument("--tolerance", type=float, help="adaptive: rtol = atol of the step-doubling error test")
-        r.add_argument("--h-min", type=float, dest="h_min", help="adaptive: smallest step (default min(step, 0.2 ms))")
-        r.add_argument("--h-max", type=float, dest="h_max", help="adaptive: largest step (default max(step, 0.1 s))")
+        r.add_argument("--tolerance", type=_positive_float, help="adaptive: rtol = atol of the step-doubling error test")
+        r.add_argument("--h-min", type=_positive_float, dest="h_min", help="adaptive: smallest step (default min(step, 0.2 ms))")
+        r.add_argument("--h-max", type=_positive_float, dest="h_max", help="adaptive: largest step (default max(step, 0.1 s))")
         if with_out:
             r.add_argument("--out", default="results.csv", help="result CSV (default results.csv)")
 
@@ -407,7 +772,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a parameter value to export (repeatable)")
     e.add_argument("--algorithm", choices=["jacobi", "gauss-seidel", "adaptive"], default=None,
                    help="the exported experiment's algorithm (default: the system's own)")
-    e.add_argument("--step", type=float, help="the exported experiment's step [s] (default: the system's own)")
+    e.add_argument("--step", type=_positive_float, help="the exported experiment's step [s] (default: the system's own)")
 
     f = sub.add_parser("fmu-env", help="environment a non-Python host needs for our FMUs")
     f.add_argument("--json", action="store_true", help="as JSON instead of shell lines")
@@ -431,43 +796,50 @@ def build_parser() -> argparse.ArgumentParser:
         description="N closed-loop co-simulations of the default scenario with sensor seeds "
                     "seed_base..seed_base+N-1 (the tuning seeds 1000-1009 are refused); filter vs raw "
                     "vs moving-average RMSE, NEES/NIS against their 95 %% chi-square bands.")
-    ev.add_argument("--runs", type=int, default=20, help="number of Monte Carlo runs (default 20)")
+    ev.add_argument("--runs", type=_positive_int, default=20, help="number of Monte Carlo runs (default 20)")
     ev.add_argument("--filter", choices=("ekf", "ukf"), default="ekf", help="the estimator's filter (default ekf)")
     ev.add_argument("--out", metavar="DIR", help="write the figures (PNG) here")
     ev.add_argument("--json", metavar="FILE", help="write the evaluation as JSON")
-    ev.add_argument("--distance", type=float, default=None, metavar="M",
+    ev.add_argument("--distance", type=_positive_float, default=None, metavar="M",
                     help="distance of each run [m] (default: the scenario's 50 m)")
-    ev.add_argument("--seed-base", type=int, default=0, metavar="K", help="first evaluation seed (default 0)")
-    ev.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
+    ev.add_argument("--seed-base", type=_nonnegative_int, default=0, metavar="K", help="first evaluation seed (default 0)")
+    ev.add_argument("--workers", type=_nonnegative_int, default=1, help="parallel workers (default 1)")
     ev.add_argument("--tune", action="store_true",
                     help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
                          "tuning seeds")
 
     va = sub.add_parser("validate", help="regenerate the validation against the papers")
-    va.add_argument("--out", help="figure folder (default docs/validation)")
+    va.add_argument("--out", help="figure folder (default docs/validation when no --out, --json or --doc "
+                                  "is given)")
     va.add_argument("--json", help="write the claims (one entry per claim) as JSON")
-    va.add_argument("--doc", help="Markdown page to write (default docs/validation.md unless --fast)")
+    va.add_argument("--doc", help="Markdown page to write (needs the figures: --out; default "
+                                  "docs/validation.md when the figures go to docs/validation, unless --fast)")
     va.add_argument("--fast", action="store_true", help="short co-simulations, no swap runs (CI)")
     va.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
 
     ac = sub.add_parser("accuracy", help="co-simulation error against the monolithic reference")
-    ac.add_argument("--out", help="folder for the figure (default docs/accuracy)")
+    ac.add_argument("--out", help="folder for the figure (default docs/accuracy when no --out, --json or "
+                                  "--doc is given)")
     ac.add_argument("--json", help="write the results as JSON to this file")
-    ac.add_argument("--doc", help="Markdown page to write (default docs/accuracy.md unless --fast)")
+    ac.add_argument("--doc", help="Markdown page to write (needs the figure: --out; default docs/accuracy.md "
+                                  "when the figure goes to docs/accuracy, unless --fast)")
     ac.add_argument("--fast", action="store_true", help="short run (1 s, 4 steps) for CI")
     ac.add_argument("--build-dir", help="FMU folder (default: the default build folder; built when stale)")
 
     sw = sub.add_parser("sweep", help="parameter sweep on a dask.distributed cluster")
     sw.add_argument("spec", help="SPEC.toml (see docs/performance.md, 'Sweeps')")
     g = sw.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, help="LocalCluster worker processes (0: serial in-process; "
+    g.add_argument("--workers", type=_nonnegative_int, help="LocalCluster worker processes (0: serial in-process; "
                                                "default: the number of cores)")
     g.add_argument("--scheduler", help="address of an existing dask scheduler, tcp://host:port")
-    sw.add_argument("--out", default="sweep", help="output folder (default ./sweep)")
+    sw.add_argument("--out", default=None, help="output folder (default ./sweep; with --resume: its DIR)")
+    sw.add_argument("--resume", metavar="DIR", help="run only the runs of SPEC that DIR/sweep.csv does not "
+                                                    "hold yet (an interrupted or failed sweep), then write "
+                                                    "the whole table")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.add_argument("--isolate", type=isolate_option, metavar="COMPONENT[,COMPONENT...]|all",
                     help="run these components' FMUs each in a child process in every run (docs/isolation.md)")
-    sw.add_argument("--step-timeout", type=float, dest="step_timeout", metavar="SECONDS",
+    sw.add_argument("--step-timeout", type=_positive_float, dest="step_timeout", metavar="SECONDS",
                     help="bound on every FMI call of an isolated FMU (needs --isolate)")
 
     be = sub.add_parser("bench", help="speed ratios: master vs FMI floor, vs libcosim, real time, sweep")
@@ -493,8 +865,11 @@ def cmd_accuracy(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .studies.sweep import cmd_sweep as command
-    return command(args)
+    from .studies import sweep
+    # in-process runs (--workers 0) stop at the next step, like `heactv run`; with workers the
+    # signal ends the wait for them (sweep.interrupt says which)
+    with _SIGNALS.during(sweep.interrupt):
+        return sweep.cmd_sweep(args)
 
 
 def cmd_bench(args) -> int:
@@ -508,50 +883,71 @@ COMMANDS = {"build-fmus": cmd_build_fmus, "inspect": cmd_inspect, "run": cmd_run
             "accuracy": cmd_accuracy, "sweep": cmd_sweep, "bench": cmd_bench}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in argv
-    if debug:
-        argv.remove("--debug")
-    import warnings
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
-    def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-        print(f"heactv: warning: {' '.join(str(message).split())}", file=sys.stderr)
 
-    warnings.showwarning = _one_line_warning
-    parser = build_parser()
+def main(argv: Sequence[str] | None = None, *, restore_signals: bool = True) -> int:
+    """Run one command; returns the exit status (see the module docstring).  SIGINT, SIGTERM and
+    SIGHUP are handled from the first line on (:class:`_Signals`); the previous handlers are put
+    back at the end (``restore_signals=False``: ours stay, noting any later signal)."""
+    _SIGNALS.install()
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    if not args.command:
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
-    for name in ("step", "stop_time", "tolerance", "h_min", "h_max"):
-        v = getattr(args, name, None)
-        if v is not None and not (math.isfinite(v) and v > 0):
-            print(f"heactv: error: --{name.replace('_', '-')} must be > 0, got {v!r}", file=sys.stderr)
+        return _main(argv)
+    finally:
+        if restore_signals:
+            _SIGNALS.restore()
+        else:
+            _SIGNALS.hold()
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    debug = False
+    undo_warnings = None
+    try:
+        argv = list(sys.argv[1:] if argv is None else argv)
+        debug = "--debug" in argv
+        if debug:
+            argv.remove("--debug")
+        undo_warnings = _install_warnings()
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:
+            return int(exc.code or 0)
+        if not args.command:
+            parser.print_help(sys.stderr)
             return EXIT_USAGE
-    try:
-        return COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
+        if code == EXIT_OK and _SIGNALS.signum is not None:   # noted while writing: outputs whole
+            print(f"heactv: interrupted ({_signal_name(_SIGNALS.signum)}); the outputs written are complete",
+                  file=sys.stderr)
+            return _SIGNALS.exit_code()
+        return code
+    except KeyboardInterrupt as exc:   # before or between runs: nothing half-written
+        if debug and not isinstance(exc, Interrupted):
+            raise
+        signum = getattr(exc, "signum", None) or _SIGNALS.signum or signal.SIGINT
+        print(f"heactv: interrupted ({_signal_name(signum)})", file=sys.stderr)
+        return 128 + int(signum)
     except ParameterValueError as exc:  # an FMU refused a parameter value: bad input
         if debug:
             raise
-        print(f"heactv: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"heactv: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except SimulationError as exc:
         if debug:
             raise
-        print(f"heactv: simulation failed: {exc}", file=sys.stderr)
+        print(f"heactv: simulation failed: {_one_line(exc)}", file=sys.stderr)
         return EXIT_FAILED
     except (HeactvError, OSError) as exc:
         if debug:
             raise
-        print(f"heactv: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"heactv: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("heactv: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    finally:
+        if undo_warnings is not None:
+            undo_warnings()
 
 
 def console_main() -> None:  # pragma: no cover - the process exit itself
@@ -561,9 +957,10 @@ def console_main() -> None:  # pragma: no cover - the process exit itself
     Every file was written whole and closed by then.  ``os._exit`` skips the interpreter's
     teardown, where pythonfmu 0.7.0 FMUs that import numpy/scipy can corrupt the heap
     (libgfortran's exit handlers after pythonfmu's Python shutdown: ``corrupted double-linked
-    list``, exit 134 after complete results; docs/fmus.md, "Teardown").
+    list``, exit 134 after complete results; docs/fmus.md, "Teardown").  A signal after
+    :func:`main` (while cleaning up) is ignored: the outputs are complete.
     """
-    code = main()
+    code = main(restore_signals=False)
     from .engine import archive
     archive.cleanup()   # this process's extraction folders (the content-addressed cache stays)
     for stream in (sys.stdout, sys.stderr):

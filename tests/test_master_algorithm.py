@@ -152,7 +152,9 @@ try:
     m.run()
     print(json.dumps({{"raised": False}}))
 except SimulationError as e:
-    t = read_csv({out!r})["time"]
+    import os
+    # a run refused before its first row writes no CSV (an earlier file stays untouched)
+    t = read_csv({out!r})["time"] if os.path.exists({out!r}) else []
     print(json.dumps({{"raised": True, "msg": str(e), "component": e.component, "time": e.time,
                       "status": e.result.status, "rows": len(t),
                       "last_t": float(t[-1]) if len(t) else None, "freed": m.instances == {{}}}}))

@@ -36,3 +36,18 @@ def test_overruns_are_counted(test_fmus):
 def test_bad_factor_is_refused(test_fmus):
     with pytest.raises(UsageError, match="realtime factor must be a finite number > 0"):
         run(oscillator_system(test_fmus, stop=0.1, step=0.01), options=RunOptions(realtime=0.0))
+
+
+def test_cli_realtime_reports_overruns_in_the_summary(test_fmus, tmp_path):
+    import json
+    from heactv.system.cli import main
+    from heactv.system.engine.ssp import export_ssp
+    ssp = export_ssp(oscillator_system(test_fmus, stop=0.2, step=0.01), tmp_path / "osc.ssp")
+    js = tmp_path / "s.json"
+    assert main(["run", str(ssp), "--realtime", "4", "--quiet", "--out", str(tmp_path / "r.csv"),
+                 "--summary-json", str(js)]) == 0
+    s = json.loads(js.read_text())
+    assert s["realtime_factor"] == 4.0 and s["realtime_overruns"] >= 0 and s["wall_time_s"] >= 0.05
+    assert "realtime_factor" not in json.loads(
+        (tmp_path / "s2.json").read_text() if main(["run", str(ssp), "--quiet", "--out", str(tmp_path / "r2.csv"),
+                                                     "--summary-json", str(tmp_path / "s2.json")]) == 0 else "{}")

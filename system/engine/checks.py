@@ -5,6 +5,7 @@ Each check raises one error naming the file, component, variable and value conce
 from __future__ import annotations
 
 import logging
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -19,36 +20,74 @@ __all__ = ["convert_value", "check_system", "check_replacement", "assign_value"]
 log = logging.getLogger("heactv.system.engine.checks")
 
 
+#: the FMI Integer range (fmi2Integer is a 32-bit int)
+INTEGER_MIN, INTEGER_MAX = -2**31, 2**31 - 1
+#: the one Boolean vocabulary (XML Schema's xs:boolean, as in SSP and FMI files): a value
+#: given as text (the command line, a .ssv, a sweep SPEC) must be one of these
+BOOLEAN_WORDS = {"true": True, "false": False, "1": True, "0": False}
+
+
 def convert_value(value: Any, var_type: str, where: str) -> Any:
-    try:
-        if var_type == "Real":
-            if isinstance(value, str):
-                value = value.strip()
-            v = float(value)
-            return v
-        if var_type in ("Integer", "Enumeration"):
-            if isinstance(value, str):
-                value = value.strip()
-                f = float(value)
-            else:
-                f = float(value)
-            if f != int(f):
-                raise ValueError
-            return int(f)
-        if var_type == "Boolean":
-            if isinstance(value, str):
-                s = value.strip().lower()
-                if s in ("1", "true", "yes", "on"):
-                    return True
-                if s in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError
-            if value in (0, 1, True, False):
-                return bool(value)
-            raise ValueError
-        return str(value)
-    except (TypeError, ValueError):
-        raise SystemDescriptionError(f"{where}: value {value!r} is not a valid {var_type}") from None
+    """``value`` converted to the FMI type ``var_type`` ("Real", "Integer", "Enumeration",
+    "Boolean", "String"); text is parsed (a number, or a word of :data:`BOOLEAN_WORDS`).
+
+    Raises
+    ------
+    SystemDescriptionError
+        ``{where}: value ... is not ...`` naming the value as given: not a number, not a whole
+        number, outside the FMI Integer range [-2147483648, 2147483647], not a Boolean.
+    """
+    given = value.strip() if isinstance(value, str) else value
+    if var_type == "Real":
+        if isinstance(given, str):
+            try:
+                return float(given)
+            except ValueError:
+                raise SystemDescriptionError(f"{where}: value {value!r} is not a number (a Real)") from None
+        try:
+            return float(given)
+        except (TypeError, ValueError, OverflowError):
+            raise SystemDescriptionError(f"{where}: value {value!r} is not a number (a Real)") from None
+    if var_type in ("Integer", "Enumeration"):
+        v: Any = None
+        if isinstance(given, bool):
+            v = int(given)
+        elif isinstance(given, int):
+            v = given
+        elif isinstance(given, str):
+            try:
+                v = int(given, 10)
+            except ValueError:
+                try:
+                    f = float(given)
+                except ValueError:
+                    raise SystemDescriptionError(f"{where}: value {value!r} is not a whole number "
+                                                 f"(an {var_type})") from None
+                v = f
+        else:
+            try:
+                v = float(given)
+            except (TypeError, ValueError, OverflowError):
+                raise SystemDescriptionError(f"{where}: value {value!r} is not a whole number "
+                                             f"(an {var_type})") from None
+        if isinstance(v, float):
+            if not math.isfinite(v) or v != math.floor(v):
+                raise SystemDescriptionError(f"{where}: value {value!r} is not a whole number (an {var_type})")
+            v = int(v)
+        if not INTEGER_MIN <= v <= INTEGER_MAX:
+            raise SystemDescriptionError(f"{where}: value {value!r} is outside the FMI Integer range "
+                                         f"[{INTEGER_MIN}, {INTEGER_MAX}] (an {var_type})")
+        return v
+    if var_type == "Boolean":
+        if isinstance(given, str):
+            if given in BOOLEAN_WORDS:
+                return BOOLEAN_WORDS[given]
+        elif isinstance(given, bool):
+            return given
+        elif isinstance(given, (int, float)) and not isinstance(given, bool) and given in (0, 1):
+            return bool(given)
+        raise SystemDescriptionError(f"{where}: value {value!r} is not a Boolean (true, false, 1 or 0)")
+    return str(value)
 
 
 def check_system(system: System, fmus: dict[str, FMUFile] | None = None, *,

@@ -170,7 +170,7 @@ class Master:
                  stop_condition: Any = None, progress: Callable[[float, float, float], None] | None = None,
                  check_finite: bool = True, fmi_log: Sequence[str] | None = None,
                  isolate: Sequence[str] | str | None = None, step_timeout: float | None = None,
-                 realtime: float | None = None,
+                 realtime: float | None = None, memory_columns: Sequence[str] | None = None,
                  output_sampling: str = "consistent"):
         self.system = system
         self.h = float(step if step is not None else (system.experiment.step if system.experiment.step else 0.0))
@@ -234,6 +234,8 @@ class Master:
         #: pace the communication points to the wall clock: simulated time / wall time = realtime
         self.realtime = realtime
         self._pace: _Pacer | None = None
+        #: with ``keep_in_memory``: the recorded columns kept in memory (None: all of them)
+        self.memory_columns = memory_columns
         if output_sampling not in ("consistent", "after-step"):
             raise UsageError(f"output_sampling must be 'consistent' or 'after-step', got {output_sampling!r}")
         self.output_sampling = output_sampling
@@ -579,7 +581,7 @@ class Master:
             self._prepare()
             res.columns = ["time", *self.record_names]
             if self.keep_in_memory:
-                res.memory = MemoryObserver(self.record_names)
+                res.memory = MemoryObserver(self.record_names, keep=self.memory_columns)
                 observers.append(res.memory)
             if self.out is not None:
                 observers.append(CsvObserver(self.out, self.record_names, self.flush_every))

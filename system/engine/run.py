@@ -50,6 +50,9 @@ class RunOptions:
         Bound [s] on every FMI call of an isolated FMU.
     realtime : float, optional
         Pace the communication points to the wall clock (simulated s per wall s; 1: real time).
+    memory_columns : list of str, optional
+        With ``keep_in_memory``: keep only these recorded columns in memory (``time`` always);
+        the CSV still gets every recorded column.
     master_options : dict
         Further keyword arguments of the master class (e.g. the adaptive master's ``variables``).
     """
@@ -67,6 +70,7 @@ class RunOptions:
     isolate: Sequence[str] | str | None = None
     step_timeout: float | None = None
     realtime: float | None = None
+    memory_columns: Sequence[str] | None = None
     flush_every: int = 1
     master_options: dict[str, Any] = field(default_factory=dict)
 
@@ -100,7 +104,7 @@ def make_master(system: System, experiment: Experiment | None = None, options: R
                   keep_in_memory=opt.keep_in_memory, stop_condition=ex.stop_condition,
                   progress=opt.progress, iterate_loops=ex.iterate_loops, check_finite=opt.check_finite,
                   fmi_log=opt.fmi_log, isolate=opt.isolate, step_timeout=opt.step_timeout,
-                  realtime=opt.realtime,
+                  realtime=opt.realtime, memory_columns=opt.memory_columns,
                   max_iterations=opt.max_iterations, flush_every=opt.flush_every,
                   output_sampling=ex.output_sampling, **opt.master_options)
     if ex.algorithm == "adaptive":

@@ -346,20 +346,42 @@ def replace_adaptive_block(text: str, section: str) -> str:
 
 
 def cmd_accuracy(args) -> int:
+    """The outputs as ``heactv validate`` places them: with none of --out/--json/--doc the
+    defaults (docs/accuracy/, docs/accuracy.md unless --fast); otherwise only what is given (the
+    page also when --out is docs/accuracy).  Each file written atomically."""
+    import os
+    import shutil
     import sys
+    from ..engine.errors import UsageError
+    from ..engine.results import atomic_path, atomic_write, check_outputs, staged_folder, staged_name
+    given = args.out or args.json or args.doc
+    fig_dir = Path(args.out) if args.out else (None if given else Path("docs/accuracy"))
+    if args.doc and fig_dir is None:
+        raise UsageError("--doc FILE shows the figure: give --out DIR for it too")
+    doc = Path(args.doc) if args.doc else None
+    if doc is None and not args.fast and fig_dir is not None and \
+            os.path.realpath(fig_dir) == os.path.realpath("docs/accuracy"):
+        doc = Path(DOC)
+    check_outputs({"--json": args.json, "--doc": doc}, folders={"--out": fig_dir})
     res = study(fast=args.fast, build_dir=getattr(args, "build_dir", None),
                 log=lambda m: print(m, file=sys.stderr))
     res["fast"] = bool(args.fast)
-    fig = plot(res, Path(args.out or "docs/accuracy"))
-    doc = args.doc or (None if args.fast else DOC)
-    if doc:
-        write_doc(res, Path(doc), fig)
+    fig = None
+    if fig_dir is not None:
+        with staged_folder(fig_dir) as stage:
+            fig = staged_name(plot(res, stage), stage, fig_dir)
+    if doc is not None:
+        with atomic_path(doc) as tmp:
+            if doc.is_file():   # write_doc keeps the page's adaptive-study section
+                shutil.copyfile(doc, tmp)
+            write_doc(res, tmp, fig.resolve() if fig is not None else Path(""))
         print(doc)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(res, indent=2))
+        with atomic_write(args.json) as f:
+            f.write(json.dumps(res, indent=2))
         print(args.json)
-    print(fig)
+    if fig is not None:
+        print(fig)
     print(table(res))
     bad = [alg for alg in ALGORITHMS for q in QUANTITIES
            if not res["orders"][alg][q]["max_abs"] > 0.5]

@@ -621,9 +621,12 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
 
 
 def cmd_bench(args) -> int:
+    from ..engine.results import atomic_write, check_outputs
+    check_outputs({"--json": args.json})
     res = run_bench(args.quick, log=lambda s: print(f"bench: {s}", file=sys.stderr))
     text = json.dumps(res, indent=2, default=str)
     if args.json:
-        Path(args.json).write_text(text + "\n")
+        with atomic_write(args.json) as f:
+            f.write(text + "\n")
     print(text)
     return 0

@@ -605,11 +605,14 @@ def _fmt_table(ev: Mapping[str, Any]) -> str:
 
 
 def cmd_evaluate_estimator(args) -> int:
+    from ..engine.results import atomic_write, check_outputs, staged_folder, staged_name
+    check_outputs({"--json": args.json}, folders={"--out": args.out if not args.tune else None})
     if args.tune:
         tr = tune(distance_m=args.distance, workers=args.workers, filter_type=args.filter)
         text = json.dumps(tr, indent=2)
         if args.json:
-            Path(args.json).write_text(text + "\n")
+            with atomic_write(args.json) as f:
+                f.write(text + "\n")
         print(text)
         return 0
     plist = make_params(args.runs, filter_type=args.filter, distance_m=args.distance, seed_base=args.seed_base)
@@ -618,9 +621,12 @@ def cmd_evaluate_estimator(args) -> int:
     ev["runner"] = "heactv.system.studies.sweep.run_tasks" if args.workers > 1 else "serial"
     ev["distance_m"] = args.distance
     if args.out:
-        ev["figures"] = [p.name for p in figures(results, Path(args.out))]
+        out = Path(args.out)
+        with staged_folder(out) as stage:
+            made = figures(results, stage)
+        ev["figures"] = [staged_name(p, stage, out).name for p in made]
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(ev, indent=2) + "\n")
+        with atomic_write(args.json) as f:
+            f.write(json.dumps(ev, indent=2) + "\n")
     print(_fmt_table(ev))
     return 0

@@ -43,6 +43,25 @@ from ..engine.errors import SystemDescriptionError, UsageError
 __all__ = ["run_tasks", "TaskFailure", "SweepSpec", "load_spec", "parse_spec", "expand",
            "run_one", "run_sweep", "write_table", "plot_sweep", "STATS"]
 
+#: the most runs a SPEC may make (the product of the value counts times ``samples``), checked
+#: before anything is allocated; ``HEACTV_SWEEP_MAX_RUNS`` raises it
+MAX_RUNS = 100_000
+
+
+def max_runs() -> int:
+    """:data:`MAX_RUNS`, or ``$HEACTV_SWEEP_MAX_RUNS`` (a whole number >= 1)."""
+    text = os.environ.get("HEACTV_SWEEP_MAX_RUNS", "").strip()
+    if not text:
+        return MAX_RUNS
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise UsageError(f"HEACTV_SWEEP_MAX_RUNS={text!r} is not a whole number >= 1")
+    return n
+
+
 #: column statistics a SPEC may ask for: ``"max:vehicle.z"`` etc.
 STATS = ("final", "mean", "max", "min")
 DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mean", "sigma")}
@@ -88,7 +107,8 @@ def _default_progress(n: int, progress: Any) -> Callable[[int, int], None] | Non
 
 
 def run_tasks(fn: Callable[[Any], Any], param_list: Sequence[Any], *, workers: int | None = None,
-              scheduler: str | None = None, progress: Any = None) -> list[Any]:
+              scheduler: str | None = None, progress: Any = None,
+              on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
     """Run ``fn(p)`` for every ``p`` of ``param_list``; results in the same order.
 
     Parameters
@@ -102,6 +122,9 @@ def run_tasks(fn: Callable[[Any], Any], param_list: Sequence[Any], *, workers: i
         ``workers`` must then be None.
     progress : None, False or callable(done, total)
         None: a progress bar on stderr when it is a TTY; False: none.
+    on_result : callable(index, result), optional
+        Called in this process as each task finishes (in the order they finish), e.g. to write
+        its row at once; what it raises ends the wait (the cluster is closed).
 
     A task that raises gives a :class:`TaskFailure` (parameters, error, traceback) in its
     place; the others run to the end.
@@ -124,6 +147,8 @@ def run_tasks(fn: Callable[[Any], Any], param_list: Sequence[Any], *, workers: i
                 out[i] = fn(p)
             except Exception as exc:  # noqa: BLE001 - reported per task
                 out[i] = TaskFailure(p, f"{type(exc).__name__}: {exc}", traceback.format_exc())
+            if on_result is not None:
+                on_result(i, out[i])
             if bar:
                 bar(i + 1, n)
         return out
@@ -132,6 +157,7 @@ def run_tasks(fn: Callable[[Any], Any], param_list: Sequence[Any], *, workers: i
     except ImportError as exc:  # pragma: no cover
         raise UsageError(f"parallel runs need dask.distributed (pip install 'heactv[sweep]'): {exc}") from None
     cluster = None
+    interrupted = False
     try:
         if scheduler is not None:
             try:
@@ -139,8 +165,10 @@ def run_tasks(fn: Callable[[Any], Any], param_list: Sequence[Any], *, workers: i
             except (OSError, TimeoutError) as exc:
                 raise UsageError(f"cannot connect to the dask scheduler {scheduler!r}: {exc}") from None
         else:
+            # each worker process imports this module first (dask_setup: SIGINT ignored there, so a
+            # terminal's Ctrl-C, sent to the whole process group, is handled by this process only)
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=40)
+                                   dashboard_address=":0", silence_logs=40, preload=[__name__])
             client = Client(cluster)
         try:
             futures = [client.submit(fn, p, key=f"heactv-task-{i}-{_time.time_ns()}", pure=False)
@@ -154,15 +182,53 @@ def run_tasks(fn: Callable[[Any], Any], param_list: Sequence[Any], *, workers: i
                 except Exception as exc:  # noqa: BLE001 - the task's error or a dead worker
                     out[i] = TaskFailure(params[i], f"{type(exc).__name__}: {exc}",
                                          "".join(traceback.format_exception(exc)))
+                if on_result is not None:
+                    on_result(i, out[i])
                 done += 1
                 if bar:
                     bar(done, n)
+        except KeyboardInterrupt:
+            interrupted = True
+            raise
         finally:
-            client.close()
+            _quiet_close(client, interrupted)
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
     finally:
         if cluster is not None:
-            cluster.close()
+            _quiet_close(cluster, interrupted)
     return out
+
+
+def dask_setup(worker: Any) -> None:  # pragma: no cover - runs in dask's worker processes
+    """dask's preload hook, in each LocalCluster worker process: SIGINT ignored (the client
+    process decides; a terminal sends Ctrl-C to the whole process group, and a worker would
+    print dask's tracebacks)."""
+    import signal
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _quiet_close(obj: Any, interrupted: bool) -> None:
+    """Close a dask client or cluster; while an interrupt unwinds, silently (its shutdown
+    messages, tasks cancelled and workers killed, are not the user's concern then)."""
+    import logging
+    if not interrupted:
+        obj.close()
+        return
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        obj.close()
+    except BaseException:  # noqa: BLE001 - closing after an interrupt: whatever it raises
+        pass
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
 
 
 # ----------------------------------------------------------------------------------------
@@ -232,6 +298,8 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
             if v <= 0:
                 raise UsageError(f"{source}: sweep.{k} must be > 0, got {v!r}")
             setattr(spec, k, v)
+    if spec.stop_time is not None and spec.step is not None:
+        _check_span(spec.stop_time, spec.step, f"{source}: sweep")
     if "stop_condition" in sw:
         if not isinstance(sw["stop_condition"], str):
             raise UsageError(f"{source}: sweep.stop_condition must be a string like 'vehicle.x >= 50' or 'none'")
@@ -240,13 +308,15 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
             from ..engine.master import StopCondition
             StopCondition.parse(spec.stop_condition)
     spec.algorithm = sw.get("algorithm")
-    if spec.algorithm is not None and spec.algorithm not in ("jacobi", "gauss-seidel"):
+    if spec.algorithm is not None and (not isinstance(spec.algorithm, str)
+                                       or spec.algorithm not in ("jacobi", "gauss-seidel")):
         raise UsageError(f"{source}: sweep.algorithm must be 'jacobi' or 'gauss-seidel', got {spec.algorithm!r}")
     if "seed" in sw:
-        if not isinstance(sw["seed"], int) or isinstance(sw["seed"], bool):
-            raise UsageError(f"{source}: sweep.seed must be an integer, got {sw['seed']!r}")
+        if not isinstance(sw["seed"], int) or isinstance(sw["seed"], bool) or sw["seed"] < 0:
+            raise UsageError(f"{source}: sweep.seed must be a whole number >= 0, got {sw['seed']!r}")
         spec.seed = sw["seed"]
 
+    limit = max_runs()
     params = data.get("parameters", {})
     if not isinstance(params, Mapping) or not params:
         raise UsageError(f"{source}: [parameters] is missing or empty: name at least one parameter to vary, "
@@ -277,6 +347,9 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
             num = g["num"]
             if not isinstance(num, int) or isinstance(num, bool) or num < 1:
                 raise UsageError(f"{where}: grid.num must be a whole number >= 1, got {num!r}")
+            if num > limit:
+                raise UsageError(f"{where}: grid.num = {num} is more than the {limit} runs a sweep may make "
+                                 f"(HEACTV_SWEEP_MAX_RUNS raises the limit)")
             a, b = _num(g["start"], f"{where}: grid.start"), _num(g["stop"], f"{where}: grid.stop")
             spec.parameters.append(Parameter(name, "grid", [float(v) for v in np.linspace(a, b, num)]))
         else:
@@ -307,6 +380,15 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
         spec.samples = sw["samples"]
     elif "samples" in sw:
         raise UsageError(f"{source}: sweep.samples is given but no parameter has a distribution")
+    n_runs = max(spec.samples, 1)
+    for p in spec.parameters:
+        if p.kind != "random":
+            n_runs *= len(p.values)
+    if n_runs > limit:
+        counts = " x ".join([str(len(p.values)) for p in spec.parameters if p.kind != "random"]
+                            + ([f"{spec.samples} samples"] if spec.samples else []))
+        raise UsageError(f"{source}: the sweep makes {n_runs} runs ({counts}), more than the limit of {limit} "
+                         f"(HEACTV_SWEEP_MAX_RUNS raises it)")
 
     fixed = data.get("fixed", {})
     if not isinstance(fixed, Mapping):
@@ -325,6 +407,12 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
     if bad:
         raise UsageError(f"{source}: [outputs]: unknown key(s) {', '.join(sorted(bad))}")
     from ..vehicle.summary import SUMMARY
+    for key in ("summary", "columns"):
+        v = outs.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            example = '["distance_m"]' if key == "summary" else '["max:vehicle.z"]'
+            raise UsageError(f"{source}: outputs.{key} must be a list of names, e.g. {key} = {example}; "
+                             f"got {v!r}")
     for s in outs.get("summary", []):
         if s not in SUMMARY:
             raise UsageError(f"{source}: outputs.summary: unknown quantity {s!r} (known: {', '.join(SUMMARY)})")
@@ -338,14 +426,24 @@ def parse_spec(data: Mapping[str, Any], source: str = "SPEC", base: Path | None 
     return spec
 
 
+def _check_span(stop_time: float, step: float, where: str, start_time: float = 0.0) -> None:
+    """The run length must be a whole number (>= 1) of steps."""
+    span = stop_time - start_time
+    n = span / step
+    if n < 1 - 1e-9:
+        raise UsageError(f"{where}: stop - start = {span!r} s is shorter than one step ({step!r} s)")
+    if abs(n - round(n)) > 1e-9 * max(1.0, n):
+        raise UsageError(f"{where}: stop - start = {span!r} s is not a whole multiple of the step {step!r} s")
+
+
 def load_spec(path: str | os.PathLike) -> SweepSpec:
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"sweep SPEC not found: {p}")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"{p}: invalid TOML: {exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{p}: invalid TOML: {' '.join(str(exc).split())}") from None
     return parse_spec(data, str(p), p.parent)
 
 
@@ -404,7 +502,7 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
     run_id, the parameters, the outputs, status, error, wall_time_s, worker_pid.
     An error of the run is caught and reported in the row (status "failed").
     """
-    from ..engine.run import RunOptions, run
+    from ..engine.run import RunOptions, make_master
     from ..vehicle.summary import summarize
     row: dict[str, Any] = {"run_id": task["run_id"], **task["params"]}
     names = [f"{s}" for s in task["summary"]] + [f"{st}:{c}" for st, c in task["columns"]]
@@ -426,9 +524,17 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
         experiment.stop_condition = cond
         if experiment.step is None:
             raise UsageError("no step size: give sweep.step (the system does not define one)")
-        res = run(system, experiment, RunOptions(record=task.get("record"), isolate=task.get("isolate"),
-                                                 step_timeout=task.get("step_timeout")))
-        cols = {c: res.column(c) for c in res.columns}
+        m = make_master(system, experiment, RunOptions(record=task.get("record"), isolate=task.get("isolate"),
+                                                       step_timeout=task.get("step_timeout"),
+                                                       memory_columns=task.get("keep")))
+        _STATE.master = m
+        try:
+            if _STATE.signum is not None:   # a signal came between two in-process runs
+                m.interrupt()
+            res = m.run()
+        finally:
+            _STATE.master = None
+        cols = {c: res.column(c) for c in res.kept_columns()}
         if task["summary"]:
             s = summarize(cols, res.status, res.steps)
             for q in task["summary"]:
@@ -464,14 +570,21 @@ def _check_names(system, names: Iterable[str], what: str) -> None:
                              f"parameters and inputs can be set")
 
 
-def _check_values(system, runs, fixed) -> None:
+def _check_values(system, runs, fixed, source: str = "SPEC") -> None:
+    """Every varied and fixed value converts to its variable's FMI type (the Integer range, the
+    Boolean vocabulary), each checked once."""
     from ..engine.fmu import load_fmu
     from ..engine.checks import convert_value
-    for values in [fixed, *runs]:
+    seen: set[tuple[str, str]] = set()
+    for where, values in [("fixed", fixed), *(("parameters", r) for r in runs)]:
         for n, v in values.items():
+            key = (n, repr(v))
+            if key in seen:
+                continue
+            seen.add(key)
             comp, _, var = n.partition(".")
             try:
-                convert_value(v, load_fmu(system.components[comp].fmu).variables[var].type, n)
+                convert_value(v, load_fmu(system.components[comp].fmu).variables[var].type, f"{source}: {where}.{n}")
             except SystemDescriptionError as exc:
                 raise UsageError(str(exc)) from None
 
@@ -493,59 +606,186 @@ def build_tasks(spec: SweepSpec, build_dir: str | Path | None = None) -> tuple[A
     for k, v in spec.fixed.items():
         system.set(k, v)
     runs = expand(spec)
-    _check_values(system, runs, spec.fixed)
+    _check_values(system, runs, spec.fixed, spec.source)
     for _, c in spec.columns:
         comp, _, var = c.partition(".")
         from ..engine.fmu import load_fmu
         if comp not in system.components or var not in load_fmu(system.components[comp].fmu).variables:
             raise UsageError(f"{spec.source}: outputs.columns: unknown variable {c!r}")
+    _check_experiment(spec, system)
     record = None
     if spec.columns and not spec.summary:
         record = list(dict.fromkeys(c for _, c in spec.columns))
+    keep = None
+    if spec.summary:   # what the summary and the statistics read: kept in memory, nothing else
+        from ..engine.results import columns_read_by
+        from ..vehicle.summary import summarize
+        keep = sorted(columns_read_by(lambda c: summarize(c, "completed", 2)) | {c for _, c in spec.columns})
     tasks = [dict(run_id=i, system=system, params=r, stop_time=spec.stop_time, step=spec.step,
                   stop_condition=spec.stop_condition, algorithm=spec.algorithm, summary=spec.summary,
-                  columns=spec.columns, record=record) for i, r in enumerate(runs)]
+                  columns=spec.columns, record=record, keep=keep) for i, r in enumerate(runs)]
     return system, tasks
+
+
+def _check_experiment(spec: SweepSpec, system: Any) -> None:
+    """The sweep's experiment on ``system`` checked as a run would, before any run: the step
+    and stop time (a whole number of steps), the algorithm, the stop condition's variable."""
+    from ..engine.fmu import load_fmu
+    from ..engine.master import StopCondition
+    where = f"{spec.source}: sweep"
+    experiment = system.experiment.replace(step=spec.step, stop_time=spec.stop_time, algorithm=spec.algorithm)
+    if experiment.step is None:
+        raise UsageError(f"{where}: no step size: give sweep.step (the system does not define one)")
+    _check_span(experiment.stop_time, experiment.step, where, experiment.start_time)
+    cond = spec.stop_condition if spec.stop_condition is not None else experiment.stop_condition
+    if isinstance(cond, str) and cond.strip().lower() == "none":
+        cond = None
+    try:
+        experiment.check(where)
+    except UsageError as exc:
+        raise UsageError(" ".join(str(exc).split())) from None
+    n_steps = round((experiment.stop_time - experiment.start_time) / experiment.step)
+    for name, comp in system.components.items():
+        if n_steps % comp.rate:
+            raise UsageError(f"{where}: component {name!r}: its step {comp.rate}*{experiment.step!r} s does not "
+                             f"divide the run length {experiment.stop_time - experiment.start_time!r} s")
+    if isinstance(cond, str):
+        c = StopCondition.parse(cond)
+        comp, _, var = c.variable.partition(".")
+        if comp not in system.components or var not in load_fmu(system.components[comp].fmu).variables:
+            raise UsageError(f"{where}: stop condition {cond!r}: unknown variable {c.variable!r}")
+
+
+def _failure_row(task: Mapping[str, Any], failure: TaskFailure) -> dict[str, Any]:
+    """The row of a run whose worker died (run_one catches the run's own errors)."""
+    return {"run_id": task["run_id"], **task["params"],
+            **{q: None for q in task["summary"]}, **{f"{s}:{c}": None for s, c in task["columns"]},
+            "status": "failed", "error": failure.error.splitlines()[0] if failure.error else "worker failed",
+            "wall_time_s": None, "worker_pid": None, "worker_fmu_extractions": None}
 
 
 def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
               progress: Any = None, build_dir: str | Path | None = None,
-              isolate: Sequence[str] | str | None = None, step_timeout: float | None = None) -> list[dict[str, Any]]:
+              isolate: Sequence[str] | str | None = None, step_timeout: float | None = None,
+              done: Mapping[int, Mapping[str, Any]] | None = None,
+              on_row: Callable[[dict[str, Any]], None] | None = None,
+              built: tuple[Any, list[dict[str, Any]]] | None = None) -> list[dict[str, Any]]:
     """Run every run of ``spec``; one row (dict) per run, in run-id order.  ``isolate`` and
-    ``step_timeout``: crash and hang isolation of those components in every run."""
-    system, tasks = build_tasks(spec, build_dir)
+    ``step_timeout``: crash and hang isolation of those components in every run.  ``done``:
+    rows of runs already made (``{run_id: row}``, e.g. read back by :func:`read_table`), not run
+    again; ``on_row(row)`` is called as each run finishes; ``built``: what :func:`build_tasks`
+    returned for ``spec``."""
+    system, tasks = built if built is not None else build_tasks(spec, build_dir)
     if isolate not in (None, "all"):
         for n in isolate:
             system.component(n)
-    for task in tasks:
+    done = dict(done or {})
+    todo = [t for t in tasks if t["run_id"] not in done]
+    for task in todo:
         task.update(isolate=isolate, step_timeout=step_timeout)
-    results = run_tasks(run_one, tasks, workers=workers, scheduler=scheduler, progress=progress)
-    rows = []
-    for task, r in zip(tasks, results):
-        if isinstance(r, TaskFailure):   # the worker died (run_one catches the run's errors)
-            r = {"run_id": task["run_id"], **task["params"],
-                 **{q: None for q in task["summary"]}, **{f"{s}:{c}": None for s, c in task["columns"]},
-                 "status": "failed", "error": r.error.splitlines()[0] if r.error else "worker failed",
-                 "wall_time_s": None, "worker_pid": None, "worker_fmu_extractions": None}
-        rows.append(r)
-    return rows
+    rows: dict[int, dict[str, Any]] = {i: dict(r) for i, r in done.items()}
+
+    def finished(i: int, r: Any) -> None:
+        row = _failure_row(todo[i], r) if isinstance(r, TaskFailure) else r
+        rows[row["run_id"]] = row
+        if on_row is not None:
+            on_row(row)
+
+    if todo:
+        run_tasks(run_one, todo, workers=workers, scheduler=scheduler, progress=progress, on_result=finished)
+    return [rows[t["run_id"]] for t in tasks if t["run_id"] in rows]
 
 
 # ----------------------------------------------------------------------------------------
 # results
 # ----------------------------------------------------------------------------------------
-def write_table(rows: list[dict[str, Any]], out_dir: str | Path, stem: str = "sweep") -> tuple[Path, Path]:
-    """``sweep.parquet`` (pyarrow) and ``sweep.csv``, one row per run."""
+#: the columns of a sweep table after the parameters and the outputs
+ROW_TAIL = ("status", "error", "wall_time_s", "worker_pid", "worker_fmu_extractions")
+
+
+def table_columns(spec: SweepSpec) -> list[str]:
+    """The columns of the sweep table: run_id, the parameters, the outputs, :data:`ROW_TAIL`."""
+    return ["run_id", *(p.name for p in spec.parameters), *spec.summary,
+            *(f"{s}:{c}" for s, c in spec.columns), *ROW_TAIL]
+
+
+def _cell(v: Any) -> Any:
+    return "" if v is None else (repr(v) if isinstance(v, float) else v)
+
+
+def row_cells(row: Mapping[str, Any], cols: Sequence[str]) -> list[Any]:
+    """One CSV row of the table (None as an empty cell, floats exactly: repr)."""
+    return [_cell(row.get(c)) for c in cols]
+
+
+def _parse_cell(text: str) -> Any:
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_table(path: str | Path, spec: SweepSpec) -> dict[int, dict[str, Any]]:
+    """The finished runs of an earlier (interrupted or failed) sweep of ``spec``:
+    ``{run_id: row}`` from its ``sweep.csv``.
+
+    Raises
+    ------
+    UsageError
+        A table of another sweep: other columns, a run id ``spec`` does not make, or a run whose
+        parameters differ from ``spec``'s.
+    """
+    p = Path(path)
+    cols = table_columns(spec)
+    try:
+        with open(p, newline="", encoding="utf-8") as f:
+            lines = list(csv.reader(f))
+    except FileNotFoundError:
+        raise UsageError(f"--resume: {p} not found (no sweep was started there)") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise UsageError(f"--resume: cannot read {p}: {' '.join(str(exc).split())}") from None
+    if not lines or lines[0] != cols:
+        raise UsageError(f"--resume: {p} is the table of another sweep (its columns differ from {spec.source}'s)")
+    runs = expand(spec)
+    names = [q.name for q in spec.parameters]
+    done: dict[int, dict[str, Any]] = {}
+    for k, cells in enumerate(lines[1:], start=2):
+        if not cells:
+            continue
+        if len(cells) != len(cols):
+            continue   # a row cut by a crash: that run is made again
+        row = {c: _parse_cell(v) for c, v in zip(cols, cells)}
+        i = row["run_id"]
+        if not isinstance(i, int) or not 0 <= i < len(runs) or \
+                any(_parse_cell(str(_cell(runs[i][n]))) != row[n] for n in names):
+            raise UsageError(f"--resume: {p}:{k}: run {row['run_id']!r} is not a run of {spec.source} "
+                             f"(another sweep's table, or the SPEC changed)")
+        if row["status"] == "interrupted":
+            continue
+        done[i] = row
+    return done
+
+
+def write_table(rows: list[dict[str, Any]], out_dir: str | Path, stem: str = "sweep",
+                columns: Sequence[str] | None = None) -> tuple[Path, Path]:
+    """``sweep.parquet`` (pyarrow) and ``sweep.csv``, one row per run, each written under a
+    temporary name and renamed into place."""
+    from ..engine.results import atomic_path, atomic_write
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cols = list(dict.fromkeys(k for r in rows for k in r))
+    cols = list(columns) if columns is not None else list(dict.fromkeys(k for r in rows for k in r))
     csv_path = out / f"{stem}.csv"
-    with open(csv_path, "w", newline="", encoding="utf-8") as f:
+    with atomic_write(csv_path, newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)
         for r in rows:
-            w.writerow(["" if r.get(c) is None else (repr(r[c]) if isinstance(r[c], float) else r[c])
-                        for c in cols])
+            w.writerow(row_cells(r, cols))
     pq_path = out / f"{stem}.parquet"
     try:
         import pyarrow as pa
@@ -559,7 +799,8 @@ def write_table(rows: list[dict[str, Any]], out_dir: str | Path, stem: str = "sw
         if kinds and kinds <= {int, float} and float in kinds:
             vals = [None if v is None else float(v) for v in vals]
         arrays[c] = pa.array(vals) if kinds else pa.array(vals, type=pa.string())
-    pq.write_table(pa.table(arrays), pq_path)
+    with atomic_path(pq_path) as tmp:
+        pq.write_table(pa.table(arrays), tmp)
     return pq_path, csv_path
 
 
@@ -588,7 +829,9 @@ def plot_sweep(rows: list[dict[str, Any]], varied: Sequence[str], outputs: Seque
             ax.grid(True, alpha=0.3)
     fig.suptitle(f"sweep: {len(ok)} runs" + (f" ({nf} failed, not shown)" if nf else ""))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    from ..engine.results import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -596,23 +839,116 @@ def plot_sweep(rows: list[dict[str, Any]], varied: Sequence[str], outputs: Seque
 # ----------------------------------------------------------------------------------------
 # CLI
 # ----------------------------------------------------------------------------------------
+class _SweepState:
+    """What a signal during ``heactv sweep`` acts on (:func:`interrupt`, the CLI's hook)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.in_process = False
+        self.master: Any = None
+
+
+_STATE = _SweepState()
+
+
+def interrupt(signum: int) -> bool:
+    """The CLI's signal hook during a sweep.  In-process runs (``--workers 0``): the current run
+    stops after its step and no other starts (True: handled, nothing raised).  With workers:
+    False the first time (the CLI raises, ending the wait for the workers), True after (a
+    second signal while the cluster closes is only noted)."""
+    first = _STATE.signum is None
+    if first:
+        _STATE.signum = signum
+    if _STATE.in_process:
+        if _STATE.master is not None:
+            _STATE.master.interrupt()
+        return True
+    return not first
+
+
 def cmd_sweep(args) -> int:
+    """``heactv sweep SPEC``: every row written to ``DIR/sweep.csv`` as its run finishes (so an
+    interrupted or failed sweep keeps every finished run, and ``--resume DIR`` makes only the
+    missing ones), then the whole table (CSV in run order, Parquet) and the figure."""
+    from ..engine.results import StreamedCsv, check_outputs
     spec = load_spec(args.spec)
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.step_timeout is not None and args.isolate is None:
         raise UsageError("--step-timeout bounds the FMI calls of isolated FMUs: give --isolate too")
-    rows = run_sweep(spec, workers=args.workers, scheduler=args.scheduler,
-                     progress=None if not args.quiet else False, isolate=args.isolate,
-                     step_timeout=args.step_timeout)
-    out = Path(args.out)
-    pq_path, csv_path = write_table(rows, out)
+    resume = getattr(args, "resume", None)
+    if resume and args.out and os.path.realpath(args.out) != os.path.realpath(resume):
+        raise UsageError(f"--out {args.out} and --resume {resume}: a resumed sweep writes into its own folder")
+    out = Path(resume or args.out or "sweep")
+    if resume and not out.is_dir():
+        raise UsageError(f"--resume {out}: no such folder")
+    csv_path, pq_path, png_path = out / "sweep.csv", out / "sweep.parquet", out / "sweep.png"
+    check_outputs({"sweep.csv": csv_path, "sweep.parquet": pq_path, "sweep.png": png_path},
+                  [args.spec, spec.system], folders={"--out": out})
+    cols = table_columns(spec)
+    done = read_table(csv_path, spec) if resume else {}
+    n_total = len(expand(spec))
+    _STATE.__init__()
+    _STATE.in_process = args.workers == 0 and args.scheduler is None
+    started = [False]
+    writer: list[StreamedCsv] = []
+
+    def on_row(row: dict[str, Any]) -> None:
+        if row.get("status") == "interrupted":   # not finished: made again by --resume
+            raise KeyboardInterrupt
+        writer[0].writerow(row_cells(row, cols))
+        if _STATE.signum is not None:
+            raise KeyboardInterrupt
+
+    def open_writer() -> None:
+        if not started[0]:
+            started[0] = True
+            writer.append(StreamedCsv(csv_path, cols, keep_empty=bool(done)))
+            for i in sorted(done):
+                writer[0].writerow(row_cells(done[i], cols))
+
+    try:
+        # everything is checked (build_tasks) before the table is opened
+        system, tasks = build_tasks(spec)
+        open_writer()
+        rows = run_sweep(spec, workers=args.workers, scheduler=args.scheduler,
+                         progress=None if not args.quiet else False, isolate=args.isolate,
+                         step_timeout=args.step_timeout, done=done, on_row=on_row, built=(system, tasks))
+    except KeyboardInterrupt as exc:
+        for w in writer:
+            w.close()
+        signum = getattr(exc, "signum", None) or _STATE.signum or 2
+        n = writer[0].rows if writer else 0
+        if sys.stderr.isatty() and not args.quiet:
+            sys.stderr.write("\n")
+        print(f"heactv: interrupted ({_signal_name(signum)}) after {n} of {n_total} runs; the finished runs are "
+              f"in {csv_path} (heactv sweep {args.spec} --resume {out} makes the others)", file=sys.stderr)
+        return 128 + int(signum)
+    except BaseException:
+        for w in writer:
+            w.close()
+        if writer and writer[0].rows:
+            print(f"heactv: the {writer[0].rows} finished runs are in {csv_path} "
+                  f"(heactv sweep {args.spec} --resume {out} makes the others)", file=sys.stderr)
+        raise
+    finally:
+        _STATE.in_process = False
+    for w in writer:
+        w.close()
+    pq_path, csv_path = write_table(rows, out, columns=cols)
     outputs = list(spec.summary) + [f"{s}:{c}" for s, c in spec.columns]
-    png = plot_sweep(rows, [p.name for p in spec.parameters], outputs, out / "sweep.png")
+    png = plot_sweep(rows, [p.name for p in spec.parameters], outputs, png_path)
     failed = [r for r in rows if r["status"] == "failed"]
     for r in failed:
         ps = ", ".join(f"{p.name}={r[p.name]!r}" for p in spec.parameters)
         print(f"heactv: run {r['run_id']} ({ps}) failed: {r['error']}", file=sys.stderr)
-    print(f"sweep: {len(rows)} runs, {len(rows) - len(failed)} ok, {len(failed)} failed; "
+    resumed = f" ({len(done)} from the earlier sweep)" if done else ""
+    print(f"sweep: {len(rows)} runs{resumed}, {len(rows) - len(failed)} ok, {len(failed)} failed; "
           f"results {pq_path}, {csv_path}, figure {png}")
     return 1 if failed else 0
+
+
+def _signal_name(signum: int) -> str:
+    import signal
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"

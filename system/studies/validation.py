@@ -830,19 +830,38 @@ def json_payload(res: dict) -> dict:
 
 
 def cmd_validate(args) -> int:
+    """Every output where the command line says and only there (docs/reliability.md): with none
+    of --out/--json/--doc, the defaults (figures in docs/validation, the page docs/validation.md
+    unless --fast); otherwise the figures go to --out (none without it), the JSON to --json, the
+    page to --doc, or to docs/validation.md when --out is docs/validation (the documented
+    regeneration command).  Each file is written under a temporary name and renamed into place."""
+    import os
+    from ..engine.errors import UsageError
+    from ..engine.results import atomic_write, check_outputs, staged_folder, staged_name
+    given = args.out or args.json or args.doc
+    fig_dir = Path(args.out) if args.out else (None if given else Path(FIG_DIR))
+    if args.doc and fig_dir is None:
+        raise UsageError("--doc FILE shows the figures: give --out DIR for them too")
+    doc = Path(args.doc) if args.doc else None
+    if doc is None and not args.fast and fig_dir is not None and os.path.realpath(fig_dir) == os.path.realpath(FIG_DIR):
+        doc = Path(DOC)
+    check_outputs({"--json": args.json, "--doc": doc}, folders={"--out": fig_dir})
     res = validate(fast=args.fast, build_dir=getattr(args, "build_dir", None),
                    log=lambda m: print(m, file=sys.stderr))
-    out = Path(args.out or FIG_DIR)
-    figs = figures(res["slip_sweep"], res["delta_sweep"], res["delta_sweep_sarawak"], res["steady"], out,
-                   suffix="_fast" if args.fast else "")
-    doc = args.doc or (None if args.fast else DOC)
-    if doc:
-        Path(doc).parent.mkdir(parents=True, exist_ok=True)
-        Path(doc).write_text(render_doc(res, figs, Path(doc)))
+    figs: list[Path] = []
+    if fig_dir is not None:
+        with staged_folder(fig_dir) as stage:
+            made = figures(res["slip_sweep"], res["delta_sweep"], res["delta_sweep_sarawak"], res["steady"],
+                           stage, suffix="_fast" if args.fast else "")
+        figs = [staged_name(f, stage, fig_dir) for f in made]
+    if doc is not None:
+        text = render_doc(res, [f.resolve() for f in figs], doc.resolve())
+        with atomic_write(doc) as f:
+            f.write(text)
         print(doc)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(json_payload(res), indent=2))
+        with atomic_write(args.json) as f:
+            f.write(json.dumps(json_payload(res), indent=2))
         print(args.json)
     for f in figs:
         print(f)
