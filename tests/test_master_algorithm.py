@@ -158,6 +158,11 @@ except SimulationError as e:
     print(json.dumps({{"raised": True, "msg": str(e), "component": e.component, "time": e.time,
                       "status": e.result.status, "rows": len(t),
                       "last_t": float(t[-1]) if len(t) else None, "freed": m.instances == {{}}}}))
+# results printed: end without the interpreter's teardown, where pythonfmu FMUs can abort
+# (docs/fmus.md, "Teardown"), as the heactv console script does
+import os
+sys.stdout.flush()
+os._exit(0)
 """
 
 

@@ -32,6 +32,21 @@ class SteppingAlgorithm:
         raise NotImplementedError
 
 
+def fixed_points(m: "Master", observers: list[Any], rec_keys: list[tuple[str, str]]):
+    """``(k, t_k, t_k+1)`` for the fixed-step schemes, ``t_k = start + k h`` (never accumulated):
+    each communication point is passed through :meth:`~.master.Master.communication_point`
+    first, and the iteration ends where it says the run ends."""
+    h, start = m.h, m.start
+    m.result.status = "running"
+    k = 0
+    while True:
+        t = start + k * h
+        if m.communication_point(observers, rec_keys, t, k, k >= m.n_steps):
+            return
+        yield k, t, start + (k + 1) * h
+        k += 1
+
+
 class Jacobi(SteppingAlgorithm):
     """Every FMU steps from the same exchanged values, then the outputs are exchanged in
     feedthrough order.  Multi-rate: component ``c`` steps at ``rate[c] * h`` from its own
@@ -41,18 +56,13 @@ class Jacobi(SteppingAlgorithm):
     name = "jacobi"
 
     def run(self, m: "Master", observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
-        h, start, names, rates = m.h, m.start, m.names, m.rates
+        h, names, rates = m.h, m.names, m.rates
         uniform = not m.loop_components and all(rates[n] == 1 for n in names)
-        m.result.status = "running"
-        k = 0
-        while True:
-            t = start + k * h
-            if m.communication_point(observers, rec_keys, t, k, k >= m.n_steps):
-                return
+        for k, t, t1 in fixed_points(m, observers, rec_keys):
             if uniform:   # every component at the macro step, no algebraic loop: the common case
                 for n in names:
                     m.do_step(n, t, h)
-                m.exchange(names, start + (k + 1) * h)
+                m.exchange(names, t1)
             else:
                 due = [n for n in names if k % rates[n] == 0]
                 loop_due = [n for n in due if n in m.loop_components]
@@ -61,8 +71,7 @@ class Jacobi(SteppingAlgorithm):
                         m.do_step(n, t, rates[n] * h)
                 if loop_due:
                     m.step_loops(loop_due, t, h)
-                m.exchange([n for n in names if (k + 1) % rates[n] == 0], start + (k + 1) * h)
-            k += 1
+                m.exchange([n for n in names if (k + 1) % rates[n] == 0], t1)
 
 
 class GaussSeidel(SteppingAlgorithm):
@@ -78,14 +87,8 @@ class GaussSeidel(SteppingAlgorithm):
         self.ports = ports
 
     def run(self, m: "Master", observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
-        h, start, order, ports = m.h, m.start, self.order, self.ports
-        m.result.status = "running"
-        k = 0
-        while True:
-            t = start + k * h
-            if m.communication_point(observers, rec_keys, t, k, k >= m.n_steps):
-                return
-            t1 = start + (k + 1) * h
+        h, order, ports = m.h, self.order, self.ports
+        for _, t, t1 in fixed_points(m, observers, rec_keys):
             stepped_loop = False
             for n in order:
                 if ports is not None:
@@ -108,7 +111,6 @@ class GaussSeidel(SteppingAlgorithm):
                 m.do_step(n, t, h)
                 m.read_outputs([n], t1)
             m.exchange(m.names, t1)
-            k += 1
 
 
 class AfterStepJacobi(SteppingAlgorithm):
@@ -127,19 +129,14 @@ class AfterStepJacobi(SteppingAlgorithm):
 
     def run(self, m: "Master", observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
         res, plan = m.result, self.plan
-        h, start = m.h, m.start
+        h = m.h
         check = m.check_finite
         sync = bool(observers) or m.stop_condition is not None
         perf = _time.perf_counter
         spent = [0.0] * len(plan)
         count = [0] * len(plan)
-        res.status = "running"
-        k = 0
         try:
-            while True:
-                t = start + k * h
-                if m.communication_point(observers, rec_keys, t, k, k >= m.n_steps):
-                    break
+            for _, t, t1 in fixed_points(m, observers, rec_keys):
                 for i, op in enumerate(plan):
                     inst = op.instance
                     inst.worst_logged = 0
@@ -149,7 +146,6 @@ class AfterStepJacobi(SteppingAlgorithm):
                     count[i] += 1
                     if st:
                         m.step_status(op.component, inst, st, t, h)
-                t1 = start + (k + 1) * h
                 flat: list[float] = []
                 for op in plan:
                     inst, pout = op.instance, op.out_port
@@ -172,7 +168,6 @@ class AfterStepJacobi(SteppingAlgorithm):
                     if st > 1:
                         op.instance.check_status(f"fmi2SetReal({', '.join(pin.names)})", st, t1)
                 m.after_step_outputs(flat, sync)
-                k += 1
         finally:
             for i, op in enumerate(plan):
                 res.dostep_time_s[op.component] += spent[i]

@@ -396,13 +396,11 @@ def _check_experiment(system: System, where: str) -> None:
 
 
 def _check_against_fmus(system: System, where: str) -> None:
-    from .fmu import load_fmu
-    fmus = {}
-    for name, comp in system.components.items():
-        try:
-            fmus[name] = load_fmu(comp.fmu)
-        except FMUFileError as exc:
-            raise SystemDescriptionError(f"{where}: component {name!r}: {exc}") from None
+    from .fmu import load_system_fmus
+    try:
+        fmus = load_system_fmus(system)
+    except FMUFileError as exc:   # "component 'name': ..."
+        raise SystemDescriptionError(f"{where}: {exc}") from None
     lines = system.metadata.get("_conn_lines", {})
     for c in system.connections:
         for comp, var in ((c.src_component, c.src_variable), (c.dst_component, c.dst_variable)):
