@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from ..components.errors import HeactvError
-from .engine.errors import FMUFileError, ParameterValueError, SimulationError, UsageError
+from .engine.errors import FMUFileError, FMUInstantiationError, ParameterValueError, SimulationError, UsageError
 
 __all__ = ["main"]
 
@@ -488,7 +488,7 @@ def _run_system(system, args, out: Path | None, progress: bool, record=None):
 def _instantiation_failure(m, exc: FMUFileError) -> bool:
     """An FMU that failed in fmi2Instantiate (its constructor raised, a child process died while
     instantiating) once the system was read and checked: a failed run, not bad input."""
-    return bool(m.result.columns) and "fmi2Instantiate" in str(exc)
+    return bool(m.result.columns) and isinstance(exc, FMUInstantiationError)
 
 
 def _naming_component(m, exc: BaseException) -> str:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from ...components.errors import HeactvError
 
-__all__ = ["SystemDescriptionError", "FMUFileError", "SimulationError", "UsageError",
+__all__ = ["SystemDescriptionError", "FMUFileError", "FMUInstantiationError", "SimulationError", "UsageError",
            "ParameterValueError"]
 
 
@@ -18,6 +18,11 @@ class SystemDescriptionError(HeactvError):
 
 class FMUFileError(HeactvError):
     """An FMU file is missing, not an FMU, or cannot be loaded/instantiated."""
+
+
+class FMUInstantiationError(FMUFileError):
+    """``fmi2Instantiate`` failed for a checked FMU (its model raised, or the child process of an
+    isolated FMU died while instantiating): a failed run, not bad input."""
 
 
 class SimulationError(HeactvError):

@@ -29,7 +29,7 @@ from typing import Any, Iterable, Sequence
 
 from . import archive
 from .description import System
-from .errors import FMUFileError, SimulationError, UsageError
+from .errors import FMUFileError, FMUInstantiationError, SimulationError, UsageError
 
 __all__ = ["Variable", "FMUFile", "load_fmu", "load_system_fmus", "Instance", "RealPort", "STATUS_NAMES"]
 
@@ -338,7 +338,7 @@ class Instance:
             self.slave.instantiate(callbacks=cb, loggingOn=logging_on)
         except Exception as exc:
             why = _diagnose_python_fmu(fmu.unzip_dir)
-            raise FMUFileError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}"
+            raise FMUInstantiationError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}"
                                + (f"; {why}" if why else "") + "".join(f"; {m}" for m in self.log)) from None
         self.component = self.slave.component
         if categories:

@@ -50,7 +50,7 @@ from collections import deque
 from typing import Any, Iterable, Sequence
 
 from ...components.errors import HeactvError
-from .errors import FMUFileError, SimulationError, UsageError
+from .errors import FMUFileError, FMUInstantiationError, SimulationError, UsageError
 from .fmu import FMUFile, Instance, RealPort
 
 __all__ = ["IsolatedInstance", "isolated_call_us", "START_TIMEOUT", "SIGNAL_GRACE"]
@@ -290,13 +290,14 @@ class IsolatedInstance:
             self._kill()
             self._dead = "not instantiated"
             msg = str(exc)
-            raise FMUFileError(msg if msg.startswith(f"component {self.name!r}") else
-                               f"component {self.name!r} (isolated): {msg}") from None
+            kind = FMUInstantiationError if isinstance(exc, FMUInstantiationError) else FMUFileError
+            raise kind(msg if msg.startswith(f"component {self.name!r}") else
+                       f"component {self.name!r} (isolated): {msg}") from None
         except SimulationError as exc:
             self._kill()
             self._dead = "not instantiated"
-            raise FMUFileError(f"component {self.name!r} (isolated, {self.fmu.path.name}): fmi2Instantiate "
-                               f"failed: {exc}") from None
+            raise FMUInstantiationError(f"component {self.name!r} (isolated, {self.fmu.path.name}): "
+                                        f"fmi2Instantiate failed: {exc}") from None
         except BaseException:
             self._kill()
             self._dead = "not instantiated"
@@ -343,8 +344,8 @@ class IsolatedInstance:
     def _fail(self, text: str, what: str, t: float | None, cause: str):
         self._kill()
         self._dead = text
-        if what == "fmi2Instantiate":
-            return FMUFileError(f"component {self.name!r} (isolated, {self.fmu.path.name}): {text}")
+        if what == "fmi2Instantiate":   # the child died instantiating: the FMU's failure
+            return FMUInstantiationError(f"component {self.name!r} (isolated, {self.fmu.path.name}): {text}")
         return SimulationError(f"{self._label()}: {text}", component=self.name, time=t, detail=cause,
                                log=list(self.log))
 
