@@ -310,6 +310,16 @@ def _apply_sets(system, sets: list[tuple[str, str]]) -> None:
         assign_value(system, key, _parse_value(raw, f"--set {key}"), where="--set")
 
 
+def _follow_plant(system, args, sets: list[tuple[str, str]], reps: list[tuple[str, str]]) -> None:
+    """The estimator's copies of plant parameters follow a ``--set`` or ``--replace`` of the plant
+    (heactv.system.vehicle.copies), one note each on stderr; not with ``--estimator-mismatch``."""
+    if getattr(args, "estimator_mismatch", False):
+        return
+    from .vehicle.copies import follow_plant
+    for note in follow_plant(system, [k for k, _ in sets], [c for c, _ in reps]):
+        print(f"heactv: {note}" if note.startswith("warning:") else f"heactv: note: {note}", file=sys.stderr)
+
+
 def _apply_replaces(system, reps: list[tuple[str, str]]) -> None:
     """``--replace`` each component's FMU; an FMU that cannot be read (not an FMU, no binary for
     this platform, ...) is one line naming the component."""
@@ -571,6 +581,7 @@ def cmd_run(args) -> int:
     system = _load_system(args.system, args)
     _apply_replaces(system, reps)
     _apply_sets(system, sets)
+    _follow_plant(system, args, sets, reps)
     m = _run_system(system, args, out, progress=sys.stderr.isatty() and not args.quiet,
                     record=args.record or None)
     # a signal during the run stops it (its rows kept); from the run's end on it is noted and the
@@ -691,6 +702,7 @@ def cmd_compare(args) -> int:
     _check_outputs({}, [args.system, *(p for _, p in reps)], folders={"--out": folder})
     systems = {"baseline": _load_system(args.system, args), "swapped": _load_system(args.system, args)}
     _apply_replaces(systems["swapped"], reps)
+    _follow_plant(systems["swapped"], args, [], reps)
 
     def run(system, csv_path: Path) -> RunOutcome:
         m = _run_system(system, args, csv_path, progress=sys.stderr.isatty())
@@ -734,6 +746,9 @@ def build_parser() -> argparse.ArgumentParser:
                        dest="output_sampling",
                        help="when outputs are read: consistent with the inputs just set (default), or "
                             "right after doStep (libcosim's and ecos' semantics)")
+        r.add_argument("--estimator-mismatch", action="store_true", dest="estimator_mismatch",
+                       help="keep the estimator's copies of plant parameters as they are when --set or "
+                            "--replace changes the plant (a deliberate model mismatch); by default they follow")
         r.add_argument("--realtime", type=_positive_float, nargs="?", const=1.0, default=None, metavar="FACTOR",
                        help="pace the steps to the wall clock (FACTOR simulated seconds per wall second, "
                             "default 1); the summary reports the overruns")
