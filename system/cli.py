@@ -18,11 +18,11 @@ import math
 import os
 import signal
 import sys
-import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from ..components.errors import HeactvError
+from .engine.console import ProgressBar, text_table
 from .engine.errors import FMUFileError, FMUInstantiationError, ParameterValueError, SimulationError, UsageError
 
 __all__ = ["main"]
@@ -310,13 +310,18 @@ def _apply_sets(system, sets: list[tuple[str, str]]) -> None:
         assign_value(system, key, _parse_value(raw, f"--set {key}"), where="--set")
 
 
-def _follow_plant(system, args, sets: list[tuple[str, str]], reps: list[tuple[str, str]]) -> None:
+def _follow_plant(system, args, sets: list[tuple[str, str]], reps: list[tuple[str, str]]) -> list[str]:
     """The estimator's copies of plant parameters follow a ``--set`` or ``--replace`` of the plant
-    (heactv.system.vehicle.copies), one note each on stderr; not with ``--estimator-mismatch``."""
+    (heactv.system.vehicle.copies); not with ``--estimator-mismatch``.  Returns the notes, which
+    :func:`_print_notes` shows once the run has started (a run refused as bad input stays one line)."""
     if getattr(args, "estimator_mismatch", False):
-        return
+        return []
     from .vehicle.copies import follow_plant
-    for note in follow_plant(system, [k for k, _ in sets], [c for c, _ in reps]):
+    return follow_plant(system, [k for k, _ in sets], [c for c, _ in reps])
+
+
+def _print_notes(notes: list[str]) -> None:
+    for note in notes:
         print(f"heactv: {note}" if note.startswith("warning:") else f"heactv: note: {note}", file=sys.stderr)
 
 
@@ -338,26 +343,17 @@ def _check_outputs(outputs: dict[str, Any], inputs: Sequence[Any] = (), folders:
 
 
 class _Progress:
-    """A tiny progress bar on stderr (only on a TTY)."""
+    """The run's progress bar on stderr (only on a TTY): simulated time against the run."""
 
-    def __init__(self, stream=None, width: int = 30):
-        self.stream = stream or sys.stderr
-        self.width = width
-        self.last = 0.0
+    def __init__(self, stream=None):
+        self.bar = ProgressBar(stream)
 
     def __call__(self, t: float, start: float, stop: float) -> None:
-        now = time.monotonic()
-        if now - self.last < 0.1 and t < stop:
-            return
-        self.last = now
-        frac = min(1.0, max(0.0, (t - start) / (stop - start)))
-        n = int(frac * self.width)
-        self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {frac * 100:5.1f}%  t={t:9.3f} s")
-        self.stream.flush()
+        frac = (t - start) / (stop - start)
+        self.bar.show(frac, f"{min(1.0, max(0.0, frac)) * 100:5.1f}%  t={t:9.3f} s", final=t >= stop)
 
     def done(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
+        self.bar.done()
 
 
 class _Watch:
@@ -386,8 +382,7 @@ def _fmt_val(v: Any) -> str:
 
 
 def _summary_table(summary: dict[str, Any]) -> str:
-    w = max(len(k) for k in summary)
-    return "\n".join(f"{k:<{w}}  {_fmt_val(v)}" for k, v in summary.items())
+    return text_table([(k, _fmt_val(v)) for k, v in summary.items()])
 
 
 _SUMMARY_COLUMNS: frozenset[str] | None = None
@@ -436,9 +431,7 @@ def cmd_inspect(args) -> int:
         for v in fmu.variables.values():
             rows.append((v.name, v.causality, v.variability or "", v.type, "" if v.start is None else str(v.start),
                          v.unit or "", v.description))
-        widths = [max(len(r[i]) for r in rows) for i in range(6)]
-        for r in rows:
-            print("  ".join(f"{c:<{widths[i]}}" for i, c in enumerate(r[:6])) + "  " + r[6])
+        print(text_table(rows))
         deps = {o: d for o, d in fmu.dependencies.items()}
         print("direct feedthrough (output <- inputs):")
         for o, d in deps.items():
@@ -581,13 +574,14 @@ def cmd_run(args) -> int:
     system = _load_system(args.system, args)
     _apply_replaces(system, reps)
     _apply_sets(system, sets)
-    _follow_plant(system, args, sets, reps)
+    notes = _follow_plant(system, args, sets, reps)
     m = _run_system(system, args, out, progress=sys.stderr.isatty() and not args.quiet,
                     record=args.record or None)
     # a signal during the run stops it (its rows kept); from the run's end on it is noted and the
     # results are finished first (no gap between the two)
     with _SIGNALS.deferred():
         res, err = _execute(m)
+        _print_notes(notes)
         summary = _summary_of(res)
         if err:
             summary["reason"] = err
@@ -702,7 +696,7 @@ def cmd_compare(args) -> int:
     _check_outputs({}, [args.system, *(p for _, p in reps)], folders={"--out": folder})
     systems = {"baseline": _load_system(args.system, args), "swapped": _load_system(args.system, args)}
     _apply_replaces(systems["swapped"], reps)
-    _follow_plant(systems["swapped"], args, [], reps)
+    notes = _follow_plant(systems["swapped"], args, [], reps)
 
     def run(system, csv_path: Path) -> RunOutcome:
         m = _run_system(system, args, csv_path, progress=sys.stderr.isatty())
@@ -717,6 +711,7 @@ def cmd_compare(args) -> int:
                                top=getattr(args, "top", DEFAULT_TOP))
         finally:
             sys.stdout, sys.stderr = old_out, old_err
+    _print_notes(notes)
     return code
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import signal
 import sys
+from ..engine.console import text_table
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -163,14 +164,10 @@ def _g(v: Any) -> str:
 def difference_table(rows: Sequence[Mapping[str, Any]], top: int | None = DEFAULT_TOP) -> str:
     """The first ``top`` rows (all when ``top`` is None or <= 0) as a text table."""
     shown = list(rows) if not top or top <= 0 else list(rows)[:top]
-    w = max([len("signal"), *(len(r["signal"]) for r in shown)])
-    head = (f"{'signal':<{w}}  {'max rel':>10}  {'t [s]':>8}  {'max |diff|':>11}  {'t [s]':>8}  "
-            f"{'RMS diff':>11}")
-    lines = [head]
-    for r in shown:
-        lines.append(f"{r['signal']:<{w}}  {_g(r['max_rel']):>10}  {_g(r['t_max_rel']):>8}  "
-                     f"{_g(r['max_abs']):>11}  {_g(r['t_max_abs']):>8}  {_g(r['rms']):>11}")
-    return "\n".join(lines)
+    table = [("signal", "max rel", "t [s]", "max |diff|", "t [s]", "RMS diff")]
+    table += [(r["signal"], _g(r["max_rel"]), _g(r["t_max_rel"]), _g(r["max_abs"]), _g(r["t_max_abs"]),
+               _g(r["rms"])) for r in shown]
+    return text_table(table, "<>>>>>")
 
 
 def summary_differences(summaries: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:

@@ -46,6 +46,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..engine.console import text_table
 from ..engine.errors import UsageError
 
 __all__ = ["TUNING_SEEDS", "T_SKIP", "MA_WINDOW_SLIP_S", "MA_WINDOW_Z_S", "make_params", "run_one",
@@ -589,9 +590,7 @@ def _fmt_table(ev: Mapping[str, Any]) -> str:
             ("slip RMSE [pp]", ev["slip_rmse_pp"], ev["raw_slip_rmse_pp"], ev["moving_average_slip_rmse_pp"]),
             ("sinkage RMSE [mm]", ev["sinkage_rmse_mm"], ev["raw_sinkage_rmse_mm"],
              ev["moving_average_sinkage_rmse_mm"])]
-    lines = [f"{rows[0][0]:<18}{rows[0][1]:>10}{rows[0][2]:>10}{rows[0][3]:>16}"]
-    for r in rows[1:]:
-        lines.append(f"{r[0]:<18}{r[1]:>10.3f}{r[2]:>10.3f}{r[3]:>16.3f}")
+    lines = text_table([rows[0], *((r[0], *(f"{v:.3f}" for v in r[1:])) for r in rows[1:])], "<>>>").splitlines()
     lines.append(f"lag-aligned (truth {ev['lag_steps']} steps earlier): slip {ev['slip_rmse_pp_lag_aligned']:.3f} pp, "
                  f"sinkage {ev['sinkage_rmse_mm_lag_aligned']:.3f} mm")
     lines.append(f"mean NEES ({ev['nees_dof']} dof) {ev['nees_mean']:.3f}  band [{ev['nees_band'][0]:.3f}, "

@@ -38,6 +38,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..engine.console import ProgressBar
 from ..engine.errors import SystemDescriptionError, UsageError
 
 __all__ = ["run_tasks", "TaskFailure", "SweepSpec", "load_spec", "parse_spec", "expand",
@@ -82,20 +83,17 @@ class TaskFailure:
 
 
 class _Bar:
-    """A one-line progress bar on stderr (only used on a TTY)."""
+    """The sweep's progress bar on stderr (only used on a TTY): runs done."""
 
     def __init__(self, total: int, label: str = "runs"):
-        self.total, self.done, self.label, self.t0 = total, 0, label, _time.perf_counter()
+        self.total, self.label, self.t0 = total, label, _time.perf_counter()
+        self.bar = ProgressBar()
 
     def __call__(self, done: int, total: int) -> None:
-        self.done = done
-        w = 30
-        f = done / max(total, 1)
         el = _time.perf_counter() - self.t0
-        sys.stderr.write(f"\r[{'#' * int(w * f):<{w}}] {done}/{total} {self.label}  {el:6.1f} s")
+        self.bar.show(done / max(total, 1), f"{done}/{total} {self.label}  {el:6.1f} s", final=done >= total)
         if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+            self.bar.done()
 
 
 def _default_progress(n: int, progress: Any) -> Callable[[int, int], None] | None:
