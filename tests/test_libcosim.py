@@ -123,40 +123,8 @@ FULL_STOP, FULL_STEP = 25.0, 0.01
 #: physics targets against ``heactv run`` (Gauss-Seidel) at its stop (vehicle.x >= 50)
 PHYSICS_RTOL, MIN_DISTANCE_25S = 0.02, 49.0
 
-#: child processes (libcosim unloads FMUs; pythonfmu processes may abort at interpreter exit after a
-#: correct run, so the children save and leave with os._exit)
-_LIBCOSIM_CHILD = r"""
-import os, sys
-import numpy as np
-from libcosimpy import _internal
-from libcosimpy.CosimExecution import CosimExecution
-from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-from libcosimpy.CosimObserver import CosimObserver
-log_output_level(CosimLogLevel.ERROR)
-ssp, step_ns, n, out, *names = sys.argv[1:]
-try:
-    ex = CosimExecution.from_ssp_file(ssp, step_size=int(step_ns))
-except AssertionError:
-    print("libcosim error:", _internal.get_last_error_message(), file=sys.stderr); sys.stderr.flush(); os._exit(3)
-obs = CosimObserver.create_last_value()
-ex.add_observer(obs)
-where = []
-for full in names:
-    comp, var = full.split(".", 1)
-    idx = ex.slave_index_from_instance_name(comp)
-    refs = {v.name.decode(): v.reference for v in ex.slave_variables(idx)}
-    where.append((idx, refs[var]))
-rows = []
-for _ in range(int(n)):
-    if not ex.step(1):
-        print("libcosim step failed:", _internal.get_last_error_message(), file=sys.stderr); sys.stderr.flush()
-        os._exit(4)
-    rows.append([obs.last_real_values(i, [r])[0] for i, r in where])
-np.save(out, np.array(rows))
-sys.stdout.flush()
-os._exit(0)
-"""
-
+#: the ecos child process (libcosim's is tests/oscillator/libcosim_run.py; pythonfmu processes may
+#: abort at interpreter exit after a correct run, so the children save and leave with os._exit)
 _ECOS_CHILD = r"""
 import os, sys
 import numpy as np
@@ -205,7 +173,7 @@ def full_scenario(tmp_path_factory):
     names = connected + [n for n in ("electrical.E_drawn_Wh",) if n not in connected]
     n = int(round(FULL_STOP / FULL_STEP))
     (tmp / "libcosim").mkdir()
-    lc = _run_child(_LIBCOSIM_CHILD, [str(ssp), str(round(FULL_STEP * 1e9)), str(n), *names], tmp / "libcosim")
+    lc = run_libcosim(ssp, FULL_STEP, n, names, tmp / "libcosim")
     after = dataclasses.replace(exported.experiment, algorithm="jacobi", output_sampling="after-step",
                                 stop_time=FULL_STOP, step=FULL_STEP, stop_condition=None)
     ours = run(exported, after, record=names)

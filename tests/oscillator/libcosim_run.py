@@ -44,4 +44,10 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    # results saved: end without the interpreter's teardown, where a process that ran pythonfmu
+    # FMUs importing numpy/scipy can abort after a correct run (docs/fmus.md, "Teardown")
+    import os
+    code = main(sys.argv[1:])
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
