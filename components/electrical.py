@@ -75,6 +75,14 @@ class ElectricalParams(Parameters):
     b: float = param(0.05, "N.m.s/rad", "assumption: bearing/track viscous loss at the sprocket", low=0.0,
                      doc="viscous loss coefficient at the sprocket")
     omega_s0: float = param(0.0, "rad/s", "assumption: starts at rest", doc="initial sprocket speed")
+    P_motor_rated: float = param(500.0, "W", "P1/P2: two DC track motors, 0.50 kW @ 2.94 N m each",
+                                 low=0.0, low_open=True, doc="continuous rating of one track motor")
+    tau_motor_rated: float = param(2.94, "N.m", "P1/P2: 0.50 kW @ 2.94 N m", low=0.0, low_open=True,
+                                   doc="rated torque of one track motor")
+    overload: float = param(1.5, "1", "assumption: brushed DC motors take 1.5x rated current for minutes "
+                            "(a common 1-5 min rating; the steady drive needs ~1.3x, issue 16), with the "
+                            "chopper limiting the current above it", low=1.0, high=5.0,
+                            doc="current limit of each track-motor chopper as a multiple of the rated current")
 
     def validate(self) -> None:
         if not self.v_oc_full > self.v_oc_empty:
@@ -96,6 +104,16 @@ class ElectricalParams(Parameters):
     @property
     def C1_pack(self) -> float:
         return self.C1 * self.n_batt
+
+    @property
+    def i_motor_rated(self) -> float:
+        """Rated current of one track motor tau_rated / K_t [A] (45.2 A; K_t = K_e in SI)."""
+        return self.tau_motor_rated / self.K_e
+
+    @property
+    def i_motor_max(self) -> float:
+        """Chopper current limit of one track motor, overload x rated [A] (67.8 A)."""
+        return self.overload * self.i_motor_rated
 
     @property
     def capacity_C(self) -> float:
@@ -133,7 +151,8 @@ class Electrical(Subsystem):
 
     .. math::
 
-        V_m = \\mathrm{clip}(V_{cmd}, 0, v_{bus}), \\quad i_m = \\max((V_m - K_e G\\omega_s)/R_a, 0)
+        V_m = \\mathrm{clip}(V_{cmd}, 0, v_{bus}), \\quad i_m = \\mathrm{clip}((V_m - K_e G\\omega_s)/R_a, 0, i_{max}),
+        \\quad i_{max} = k_{ol}\\,\\tau_{rated}/K_t
 
         J\\dot\\omega_s = 2 G \\eta_g K_t i_m - F_{traction} r - b\\omega_s
 
@@ -143,7 +162,9 @@ class Electrical(Subsystem):
         \\dot{SOC} = -i/(3600 C_{Ah}), \\quad \\dot v_{rc} = i/C_1 - v_{rc}/(R_1 C_1),
         \\quad \\dot E_{drawn} = v_{bus} i, \\quad \\dot E_{charged} = P_{charge}
 
-    (pack values).  When the command exceeds the bus voltage the motors sit on the bus,
+    (pack values).  Each motor's chopper limits its current to ``overload`` times the rated
+    current (2.94 N m / K_t = 45.2 A; 67.8 A at the default 1.5): above it the chopper lowers the
+    motor voltage to ``e + R_a i_max``.  When the command exceeds the bus voltage the motors sit on the bus,
     and ``v_bus`` solves the motor/battery loop in closed form.  No regeneration
     (``i_m >= 0``).  ``E_drawn`` is net (it falls while the engine charges the battery),
     so ``E_drawn + E_charged`` = energy delivered to the loads.  A flat battery
@@ -214,12 +235,18 @@ class Electrical(Subsystem):
         e = p.K_e * p.G * omega_s
         cmd = 0.0 if flat else max(float(u[0]), 0.0)
 
+        i_lim = p.i_motor_max
+
         def motor_current(v_m: float) -> float:
             # i_m = (V_m - K_e G omega_s) / R_a, no regeneration
             return max((v_m - e) / p.R_a, 0.0)
 
         v_m = cmd
         i_m = motor_current(v_m)
+        if i_m > i_lim:
+            # chopper current limit: i_m = overload i_rated at V_m = e + R_a i_max (< command)
+            i_m = i_lim
+            v_m = e + p.R_a * i_lim
         # bus power: P = 2 V_m i_m + P_fan + P_prop - P_charge
         P = 2.0 * v_m * i_m + p_other
         try:
@@ -243,6 +270,10 @@ class Electrical(Subsystem):
                 raise ModelError(f"battery cannot supply {P:.6g} W at the commanded track voltage")
             v_m = v
             i_m = motor_current(v_m)
+            if i_m > i_lim:
+                # current limit below the bus voltage (cannot happen above: v_m < bus)
+                i_m = i_lim
+                v_m = e + p.R_a * i_lim
             P = 2.0 * v_m * i_m + p_other
             i = battery_current(P, E, R0)
             v_bus = E - R0 * i

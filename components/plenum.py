@@ -1,7 +1,11 @@
 """Air cushion (plenum): fan, skirt leakage and compressible cushion volume (P1 Eqs. 11, 12, 15-24).
 
 The cushion is a plenum of volume :math:`V = A_C (h_i + \\max(g, 0))` fed by a
-centrifugal fan and drained by the leakage under the skirt.  Two models share the
+centrifugal fan and drained by the leakage under the skirt.  The gap ``g`` is measured to the
+ground under the cushion, which sinks under the cushion pressure (issue 16, P1 Eq. 21 peat
+variant): :math:`g = g_0 + z_g(p)` with the plate's clearance ``g_0`` above the undisturbed
+surface (input ``plate_gap``) and Wong's law on the footprint with the terrain's soil
+(inputs ``ground_k_p``, ``ground_m_m``; ``ground_k_p <= 0`` is rigid ground, z_g = 0).  Two models share the
 same parameters and outputs:
 
 * :class:`Plenum` -- the gauge pressure ``p`` is a state (mass balance with air
@@ -24,11 +28,12 @@ from scipy.optimize import brentq
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
 from .errors import ModelError, ParameterError
+from .terrain import hydraulic_diameter
 
 __all__ = ["PlenumParams", "Plenum", "QuasiStaticPlenum", "leakage_flow", "fan_flow",
            "steady_state_pressure", "cushion_stiffness", "compression", "natural_frequency_fixed",
            "free_surface_stiffness", "series_stiffness", "total_heave", "natural_frequency_free",
-           "leak_gap", "G"]
+           "leak_gap", "ground_sinkage", "G"]
 
 #: standard gravity [m/s2]
 G = 9.80665
@@ -59,10 +64,11 @@ class PlenumParams(Parameters):
                          doc="ambient (absolute) pressure")
     n_poly: float = param(1.4, "1", "P1 Eqs. 15-18 (gamma = 1.4, adiabatic)", low=1.0, high=1.67,
                           doc="polytropic exponent of the cushion air")
-    dp_max: float = param(4000.0, "Pa", "assumption: fan shut-off pressure at omega_ref, chosen so the fan "
-                          "holds ~3 kPa against the leakage of h_c", low=0.0, low_open=True,
+    dp_max: float = param(6500.0, "Pa", "assumption: fan shut-off pressure at omega_ref, sized so the fan "
+                          "reaches P1 Figs. 9-11's delta = 0.8 (5.05 kPa): 5.20 kPa (delta 0.82) against the "
+                          "leakage of h_c at 5.5 kW electrical (issue 16)", low=0.0, low_open=True,
                           doc="fan shut-off pressure at omega_ref")
-    Q_max: float = param(0.8, "m3/s", "assumption: fan free delivery at omega_ref (see dp_max)",
+    Q_max: float = param(1.2, "m3/s", "assumption: fan free delivery at omega_ref (see dp_max)",
                          low=0.0, low_open=True, doc="fan free delivery at omega_ref")
     omega_ref: float = param(300.0, "rad/s", "assumption: fan reference (rated) speed, ~2860 rpm",
                              low=0.0, low_open=True, doc="reference speed of the fan characteristic")
@@ -159,10 +165,40 @@ def steady_state_pressure(omega: float, h_leak: float, params: PlenumParams) -> 
     return _balance_pressure(omega, h_leak, 0.0, params)
 
 
-def _balance_pressure(omega: float, h_leak: float, q_vol: float, params: PlenumParams) -> float:
-    """Root p >= 0 of Q_fan(p) - Q_leak(p) - q_vol = 0 (decreasing in p); 0 if f(0) <= 0."""
-    def f(p: float) -> float:
-        return fan_flow(p, omega, params) - leakage_flow(p, h_leak, params) - q_vol
+def ground_sinkage(p: float, k_p: float, m_m: float, params: PlenumParams) -> float:
+    """Sinkage of the ground under the cushion pressure ``p`` alone [m] (P1 Eq. 21, peat variant).
+
+    The terrain's law (terrain.cushion_ground_sinkage, mode 1): Wong's pressure-sinkage on the
+    cushion footprint, :math:`k_p z_g + 4 m_m z_g^2 / D_{hc} = p`, :math:`D_{hc}` the hydraulic
+    diameter of L_C_len x B_C (0.735 m).  ``k_p <= 0`` means rigid ground: 0.
+    """
+    if k_p <= 0.0 or p <= 0.0:
+        return 0.0
+    a = 4.0 * max(m_m, 0.0) / hydraulic_diameter(params.B_C, params.L_C_len)
+    # P1 Eq. 21, peat variant: z_g = p^-1(p) of the Eq. 6 law on the cushion footprint, the + root
+    # of a z^2 + k_p z - p = 0 written as terrain.sinkage (scalar math for speed)
+    return 2.0 * p / (k_p + math.sqrt(k_p * k_p + 4.0 * a * p))
+
+
+def _gap_to_ground(p: float, plate_gap: float, ground: tuple[float, float], params: PlenumParams) -> float:
+    """Gap between the plate/skirt bottom and the ground under the cushion: g0 + z_g(p)."""
+    return plate_gap + ground_sinkage(p, ground[0], ground[1], params)
+
+
+def _balance_pressure(omega: float, h_leak: float, q_vol: float, params: PlenumParams,
+                      plate_gap: float | None = None, ground: tuple[float, float] = (0.0, 0.0)) -> float:
+    """Root p >= 0 of Q_fan(p) - Q_leak(p) - q_vol = 0 (decreasing in p); 0 if f(0) <= 0.
+
+    With ``plate_gap`` given, the leakage gap follows the ground's sinkage under p:
+    ``h = leak_gap(plate_gap + z_g(p))`` (``h_leak`` is then unused); the residual stays decreasing.
+    """
+    if plate_gap is None:
+        def f(p: float) -> float:
+            return fan_flow(p, omega, params) - leakage_flow(p, h_leak, params) - q_vol
+    else:
+        def f(p: float) -> float:
+            h = leak_gap(_gap_to_ground(p, plate_gap, ground, params), params)
+            return fan_flow(p, omega, params) - leakage_flow(p, h, params) - q_vol
 
     if f(0.0) <= 0.0:
         return 0.0
@@ -236,14 +272,19 @@ def natural_frequency_free(k_T: float, M_ac: float, M_A: float | None = None) ->
 
 
 # -- the subsystems ------------------------------------------------------------------------------
-def _pressure_rate(pg: float, omega: float, h_leak: float, vol: float, q_vol: float,
+def _pressure_rate(pg: float, omega: float, plate_gap: float, ground: tuple[float, float], q_vol: float,
                    params: PlenumParams) -> float:
     """dp/dt of the gauge cushion pressure [Pa/s] (mass balance with compressibility).
 
-    ``q_vol = A_C dg/dt`` is the volume rate of the plate gap; ``vol`` the cushion volume.
+    ``plate_gap`` is the plate's clearance above the undisturbed surface, ``ground`` the soil's
+    (k_p, m_m) under the cushion ((0, 0): rigid); the gap to the ground is g = plate_gap + z_g(p)
+    (:func:`ground_sinkage`), the volume V = A_C (h_i + max(g, 0)); ``q_vol = A_C dg0/dt`` the
+    volume rate of the plate's motion.
     """
-    # V dp/dt = n (p + p_atm) (Q_fan - Q_leak - A_C dg/dt)
-    q_net = fan_flow(pg, omega, params) - leakage_flow(pg, h_leak, params) - q_vol
+    g = _gap_to_ground(max(pg, 0.0), plate_gap, ground, params)
+    vol = params.A_C * (params.h_i + max(g, 0.0))
+    # V dp/dt = n (p + p_atm) (Q_fan - Q_leak - A_C dg/dt), Q_leak with h = leak_gap(g0 + z_g(p))
+    q_net = fan_flow(pg, omega, params) - leakage_flow(pg, leak_gap(g, params), params) - q_vol
     dp = params.n_poly * (max(pg, 0.0) + params.p_atm) * q_net / vol
     if pg <= 0.0 and dp < 0.0:
         dp = 0.0  # the plenum cannot go below ambient
@@ -260,21 +301,26 @@ def _phi1(z: float) -> float:
 
 _INPUTS = (
     Signal("fan_speed_cmd", "rad/s", "fan speed command (clipped to [0, omega_max])"),
-    Signal("plate_gap", "m", "gap between skirt/plate bottom and ground (> 0: riding high)"),
+    Signal("plate_gap", "m", "height of the skirt/plate bottom above the undisturbed ground (> 0: riding "
+           "high); the plenum adds the ground's sinkage under the cushion pressure"),
     Signal("plate_gap_rate", "m/s", "rate of plate_gap (cushion volume change)"),
+    Signal("ground_k_p", "N/m3", "underlying peat stiffness under the cushion (terrain; <= 0: rigid ground)"),
+    Signal("ground_m_m", "N/m3", "surface mat stiffness under the cushion (terrain)"),
 )
 _OUTPUTS = (
     Signal("p_cushion", "Pa", "gauge cushion pressure"),
     Signal("F_lift", "N", "cushion lift p A_C"),
     Signal("Q_fan", "m3/s", "fan delivery"),
     Signal("Q_leak", "m3/s", "skirt leakage (P1 Eq. 11)"),
-    Signal("h_leak", "m", "leakage gap h_c + smooth positive part of plate_gap"),
+    Signal("h_leak", "m", "leakage gap h_c + smooth positive part of the gap to the ground plate_gap + z_g"),
     Signal("fan_speed", "rad/s", "fan speed"),
     Signal("P_fan_air", "W", "air power p Q_fan (P1 Eq. 12 P_c)"),
     Signal("P_fan_shaft", "W", "fan shaft power P_fan_air / eta_fan"),
     Signal("P_fan_electric", "W", "fan motor electrical power P_fan_shaft / eta_motor"),
     Signal("k_cushion", "N/m", "adiabatic cushion stiffness (P1 Eq. 18, absolute pressure)"),
     Signal("f_fixed", "Hz", "heave natural frequency on firm ground (P1 Eq. 20, 0 if unloaded)"),
+    Signal("z_ground", "m", "sinkage z_g of the ground under the cushion pressure (P1 Eq. 21, peat variant)"),
+    Signal("gap_to_ground", "m", "gap between the plate/skirt bottom and the ground under the cushion plate_gap + z_g"),
 )
 
 
@@ -289,9 +335,16 @@ class _PlenumBase(Subsystem):
         # first-order lag: d omega/dt = (cmd - omega) / tau_fan
         return (cmd - omega) / p.tau_fan
 
+    @staticmethod
+    def _ground(u: np.ndarray) -> tuple[float, float]:
+        return float(u[3]), float(u[4])
+
     def _outputs(self, pg: float, omega: float, u: np.ndarray) -> np.ndarray:
         p = self.params
-        h = leak_gap(float(u[1]), p)
+        ground = self._ground(u)
+        z_g = ground_sinkage(pg, ground[0], ground[1], p)
+        g = float(u[1]) + z_g
+        h = leak_gap(g, p)
         q_fan = fan_flow(pg, omega, p)
         q_leak = leakage_flow(pg, h, p)
         # P1 Eq. 12: P_c = p Q
@@ -303,7 +356,7 @@ class _PlenumBase(Subsystem):
         m_ac = pg * p.A_C / G
         # P1 Eq. 20 for the current cushion load M_ac = p A_C / g
         f_fixed = natural_frequency_fixed(k_c, m_ac) if pg * p.A_C > 1.0 else 0.0
-        return np.array([pg, pg * p.A_C, q_fan, q_leak, h, omega, p_air, p_shaft, p_el, k_c, f_fixed])
+        return np.array([pg, pg * p.A_C, q_fan, q_leak, h, omega, p_air, p_shaft, p_el, k_c, f_fixed, z_g, g])
 
 
 class Plenum(_PlenumBase):
@@ -311,8 +364,8 @@ class Plenum(_PlenumBase):
 
     .. math::
 
-        V \\dot p = n (p + p_{atm}) (Q_{fan} - Q_{leak} - A_C \\dot g), \\quad
-        V = A_C (h_i + \\max(g, 0))
+        V \\dot p = n (p + p_{atm}) (Q_{fan} - Q_{leak} - A_C \\dot g_0), \\quad
+        V = A_C (h_i + \\max(g, 0)), \\quad g = g_0 + z_g(p)
 
         \\dot\\omega_{fan} = (\\mathrm{clip}(\\omega_{cmd}, 0, \\omega_{max}) - \\omega_{fan}) / \\tau_{fan}
 
@@ -322,13 +375,15 @@ class Plenum(_PlenumBase):
     """
     states = (Signal("p", "Pa", "gauge cushion pressure"),
               Signal("omega_fan", "rad/s", "fan speed"))
-    feedthrough = {"Q_leak": ("plate_gap",), "h_leak": ("plate_gap",)}
+    feedthrough = {name: ("plate_gap", "ground_k_p", "ground_m_m") for name in ("Q_leak", "h_leak", "gap_to_ground")}
+    feedthrough["z_ground"] = ("ground_k_p", "ground_m_m")
     #: largest sub-step of :meth:`advance` (exponential Rosenbrock-Euler, A-stable): the
     #: pressure eigenvalue is -280 1/s typically and down to -7.6e3 1/s at spin-up
     #: (regularised square roots), which an explicit RK4 could only take at 0.2 ms.
     max_step = 5e-3
-    #: relative local error per sub-step (of 1 Pa + p) that shrinks the sub-step
-    local_tolerance = 1e-2
+    #: relative local error per sub-step (of 1 Pa + p) that shrinks the sub-step (1e-2 until the
+    #: 5.2 kPa fan of issue 16, whose faster spin-up needs 7e-3 to stay within 1.7e-4 of Radau)
+    local_tolerance = 7e-3
     #: smallest sub-step [s]: accepted whatever its error estimate
     min_step = 1e-5
 
@@ -339,9 +394,8 @@ class Plenum(_PlenumBase):
         p = self.params
         pg, omega = float(x[0]), float(x[1])
         gap, gap_rate = float(u[1]), float(u[2])
-        # cushion volume V = A_C (h_i + max(g, 0))
-        vol = p.A_C * (p.h_i + max(gap, 0.0))
-        dp = _pressure_rate(pg, omega, leak_gap(gap, p), vol, p.A_C * gap_rate, p)
+        # cushion volume V = A_C (h_i + max(g, 0)), g = plate_gap + z_g(p) (in _pressure_rate)
+        dp = _pressure_rate(pg, omega, gap, self._ground(u), p.A_C * gap_rate, p)
         return np.array([dp, self._fan_rate(omega, u)])
 
     def advance(self, t0: float, h: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -379,18 +433,17 @@ class Plenum(_PlenumBase):
         pg, omega = float(x[0]), float(x[1])
         cmd = min(max(float(u[0]), 0.0), p.omega_max)
         gap, gap_rate = float(u[1]), float(u[2])
-        h_leak = leak_gap(gap, p)
-        vol = p.A_C * (p.h_i + max(gap, 0.0))
+        ground = self._ground(u)
         q_vol = p.A_C * gap_rate
         done, k = 0.0, 0
         while h - done > 1e-12 * h:
             dt = min(dt, h - done)
             # fan speed at the sub-step's midpoint (exact lag)
             omega_mid = cmd + (omega - cmd) * math.exp(-0.5 * dt / p.tau_fan)
-            f0 = _pressure_rate(pg, omega_mid, h_leak, vol, q_vol, p)
+            f0 = _pressure_rate(pg, omega_mid, gap, ground, q_vol, p)
             # J = df/dp, forward difference
             d = 1e-6 * max(1.0, abs(pg))
-            J = (_pressure_rate(pg + d, omega_mid, h_leak, vol, q_vol, p) - f0) / d
+            J = (_pressure_rate(pg + d, omega_mid, gap, ground, q_vol, p) - f0) / d
             phi = _phi1(dt * J)
             # local error estimate against explicit Euler: dt |phi1(dt J) - 1| |f|
             err = dt * abs(phi - 1.0) * abs(f0)
@@ -432,10 +485,9 @@ class QuasiStaticPlenum(_PlenumBase):
     :class:`Plenum` (same parameters, inputs and outputs; ``p0`` is unused).
     """
     states = (Signal("omega_fan", "rad/s", "fan speed"),)
-    feedthrough = {**{name: ("plate_gap", "plate_gap_rate") for name in
-                      ("p_cushion", "F_lift", "Q_fan", "Q_leak", "P_fan_air", "P_fan_shaft",
-                       "P_fan_electric", "k_cushion", "f_fixed")},
-                   "h_leak": ("plate_gap",)}
+    feedthrough = {name: ("plate_gap", "plate_gap_rate", "ground_k_p", "ground_m_m") for name in
+                   ("p_cushion", "F_lift", "Q_fan", "Q_leak", "P_fan_air", "P_fan_shaft",
+                    "P_fan_electric", "k_cushion", "f_fixed", "h_leak", "z_ground", "gap_to_ground")}
     max_step = 1e-3
 
     def initial_state(self) -> np.ndarray:
@@ -444,8 +496,8 @@ class QuasiStaticPlenum(_PlenumBase):
     def pressure(self, omega: float, u: np.ndarray) -> float:
         """Gauge pressure of the flow balance at fan speed ``omega`` and inputs ``u`` [Pa]."""
         p = self.params
-        h = leak_gap(float(u[1]), p)
-        return _balance_pressure(omega, h, p.A_C * float(u[2]), p)
+        return _balance_pressure(omega, 0.0, p.A_C * float(u[2]), p, plate_gap=float(u[1]),
+                                 ground=self._ground(u))
 
     def derivatives(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.array([self._fan_rate(float(x[0]), u)])

@@ -6,8 +6,9 @@ claim "0.54 kN thrust for 1.8 kW" is not reachable by momentum theory: the ideal
 :math:`P = T^{1.5}/\\sqrt{2\\rho A}`; for T = 540 N and P = 1.8 kW this needs
 :math:`A = (T^{1.5}/P)^2/(2\\rho) = 20.2\\,m^2`, a 5.1 m diameter disc.  With the default
 1.1 m propeller, 540 N would need 8.3 kW ideal (11.5 kW shaft at FM = 0.72).  This
-model therefore uses momentum theory with a figure of merit and a chosen design
-point (about 100 N static thrust at 150 rad/s, ~1.05 kW electrical at 12 V).
+model therefore uses momentum theory with a figure of merit and a design point sized
+to P2's 1.8-2.2 kW (issue 16): about 150 N static thrust at 180 rad/s, 2.03 kW electrical
+at 12 V (2.16 kW and 151 N at 10 km/h).
 """
 from __future__ import annotations
 
@@ -30,14 +31,15 @@ class PropellerParams(Parameters):
                      low=0.0, low_open=True, high=5.0, doc="propeller diameter")
     FM: float = param(0.72, "1", "assumption: figure of merit 0.7-0.75 typical for a good open propeller",
                       low=0.0, low_open=True, high=1.0, doc="figure of merit (static ideal / shaft power)")
-    k_T: float = param(100.0 / 150.0 ** 2, "N.s2/rad2", "assumption: design point T = 100 N at 150 rad/s "
-                       "(1430 rpm, tip speed 83 m/s)", low=0.0, low_open=True,
+    k_T: float = param(150.0 / 180.0 ** 2, "N.s2/rad2", "assumption: design point T = 150 N at 180 rad/s "
+                       "(1720 rpm, tip speed 99 m/s), sized to P2's 1.8-2.2 kW: 2.03 kW static, 2.16 kW at "
+                       "10 km/h at 12 V", low=0.0, low_open=True,
                        doc="thrust coefficient, T = k_T omega^2")
     J: float = param(0.3, "kg.m2", "assumption: 1.1 m wooden/composite propeller (~0.25 kg m2) + motor rotor",
                      low=0.0, low_open=True, doc="rotor + motor inertia")
-    R_a: float = param(0.017, "Ohm", "assumption: 1 kW 12 V DC motor; 1.5 V drop at ~88 A design current",
+    R_a: float = param(0.0085, "Ohm", "assumption: 2 kW 12 V DC motor; 1.5 V drop at ~170 A design current",
                        low=0.0, low_open=True, doc="armature resistance")
-    K_e: float = param(0.07, "V.s/rad", "assumption: 10.5 V back-emf at the 150 rad/s design speed "
+    K_e: float = param(0.058, "V.s/rad", "assumption: 10.5 V back-emf at the 180 rad/s design speed "
                        "(K_t = K_e in SI)", low=0.0, low_open=True, doc="back-emf constant = torque constant")
     b: float = param(1e-3, "N.m.s/rad", "assumption: bearing/brush viscous loss", low=0.0,
                      doc="viscous loss coefficient")
@@ -48,6 +50,9 @@ class PropellerParams(Parameters):
                          low=0.0, low_open=True, doc="largest motor voltage the ESC delivers")
     omega0: float = param(0.0, "rad/s", "assumption: propeller starts at rest", low=0.0,
                           doc="initial speed")
+    i_max: float = param(255.0, "A", "assumption: the ESC limits the current to 1.5x the ~170 A design current "
+                         "(a spin-up from rest at 12 V would otherwise draw 12 V / R_a = 1.4 kA, issue 16)",
+                         low=0.0, low_open=True, doc="current limit of the motor controller")
 
     @property
     def area(self) -> float:
@@ -84,8 +89,9 @@ class Propeller(Subsystem):
 
     .. math::
 
-        V_m = \\mathrm{clip}(V_{cmd}, 0, v_{bus}), \\quad
-        i = \\max\\!\\left(\\frac{V_m - K_e\\omega}{R_a}, 0\\right)
+        V_m = \\mathrm{clip}(V_{cmd}, 0, v_{max}), \\quad
+        i = \\mathrm{clip}\\!\\left(\\frac{V_m - K_e\\omega}{R_a}, 0, i_{max}\\right)
+        \\ (V_m = K_e\\omega + R_a i_{max} \\text{ at the limit})
 
         J\\dot\\omega = K_t i - Q_{aero} - b\\omega, \\quad
         T = k_T \\omega^2, \\quad Q_{aero} = k_T\\omega (V + v_i/FM)
@@ -120,9 +126,12 @@ class Propeller(Subsystem):
         p = self.params
         # the ESC regulates the motor voltage to the command, at most v_max
         v_m = min(max(float(u[0]), 0.0), p.v_max)
-        # i = (V_m - K_e omega) / R_a, one-quadrant: i >= 0
-        i = max((v_m - p.K_e * omega) / p.R_a, 0.0)
-        return v_m, i
+        # i = (V_m - K_e omega) / R_a, one-quadrant: i >= 0, limited to i_max by the ESC
+        i = (v_m - p.K_e * omega) / p.R_a
+        if i > p.i_max:
+            # current limit: the ESC lowers its output voltage to K_e omega + R_a i_max
+            return p.K_e * omega + p.R_a * p.i_max, p.i_max
+        return v_m, max(i, 0.0)
 
     def _aero(self, omega: float, V: float) -> tuple[float, float, float, float]:
         p = self.params

@@ -65,7 +65,9 @@ SOURCES = {
                   "total error band ~0.25 % FSS = 15 Pa; 10 Pa rms noise"),
     "v_bus": (0.05, 100.0, "datasheet class: 12-bit ADC over a 0-20 V divider (5 mV LSB) with 0.25 % "
               "divider tolerance: ~0.05 V"),
-    "i_batt": (0.5, 100.0, "datasheet class: ACS758-class 200 A Hall-effect current sensor, ~0.5 A rms noise"),
+    "i_batt": (0.5, 100.0, "datasheet class: LEM HASS 600-S-class open-loop Hall current transducer, "
+               "+-600 A nominal (the 12 V bus carries 300-370 A driving, more with the fan at full speed), "
+               "~0.5 A rms noise"),
 }
 
 _EPS = 1e-9
@@ -103,6 +105,11 @@ class _SensorParamsBase(Parameters):
     a_x_bias_q: float = param(2.5e-7, "m2/s5", "datasheet class: MEMS bias instability, a random walk of "
                               "~0.5 mm/s2 per sqrt(s), q = (5e-4)^2", low=0.0,
                               doc="accelerometer bias random-walk intensity (Var b grows by q per second)")
+    i_batt_range: float = param(600.0, "A", "datasheet class: LEM HASS 600-S-class Hall transducer, +-600 A "
+                                "nominal range (the former 200 A ACS758 class saturated on the 300-370 A bus)",
+                                low=0.0, low_open=True,
+                                doc="full-scale range of the battery-current sensor; i_batt_meas is clipped "
+                                    "to +-i_batt_range")
 
 
 def _make_params_class():
@@ -119,6 +126,7 @@ def _make_params_class():
 SensorParams = _make_params_class()
 
 _N = len(SENSOR_NAMES)
+_I_BATT = SENSOR_NAMES.index("i_batt")
 # state layout: [meas (N), valid (N), k_last (N), bias]
 _MEAS, _VALID, _KLAST, _BIAS = 0, _N, 2 * _N, 3 * _N
 
@@ -202,6 +210,9 @@ class Sensors(Subsystem):
                 y = u[j] + self._sigma[j] * n
                 if j == ia:
                     y += x[_BIAS]
+                elif j == _I_BATT:
+                    # the transducer saturates at its full-scale range
+                    y = min(max(y, -p.i_batt_range), p.i_batt_range)
                 x[_MEAS + j] = y
                 x[_VALID + j] = 1.0
             x[_KLAST + j] = float(k)

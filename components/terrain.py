@@ -32,7 +32,11 @@ the propeller's job) is
 
 with :math:`W_t = F_{support}` and the bracket :math:`\\beta` of the peak-type shear law
 (P1 Eq. 5) or of Janosi-Hanamoto, and the resistance is
-:math:`R_t = R_c + R_{in} + R_{drag}` (P1 Eqs. 6-9).
+:math:`R_t = R_c + R_{in} + R_{drag}` (P1 Eqs. 6-9) plus the cushion plate's compaction.
+The cushion plate meets the ground under the cushion, which sinks under the cushion pressure
+(:func:`cushion_ground_sinkage`, :func:`plate_contact`, :func:`plate_compaction_resistance`;
+docs/models/terrain.md, "Cushion plate and the ground under the cushion"): the drag acts on the
+plate's soil-contact load only (P2 Eq. 9).
 
 All functions take SI units; angles in degrees (as the parameters); speeds in m/s.
 """
@@ -54,6 +58,7 @@ __all__ = [
     "pressure", "sinkage", "hydraulic_diameter", "compaction_resistance",
     "traction_bracket_peak", "traction_bracket_janosi", "traction_bracket",
     "internal_resistance", "cushion_drag", "contact_length", "track_area",
+    "cushion_ground_sinkage", "plate_contact", "plate_compaction_resistance",
     "static_track_sinkage", "vehicle_ground_pressure", "gross_traction",
 ]
 
@@ -65,6 +70,9 @@ PEAK_BRACKET_MAX = 0.8112
 PEAK_BRACKET_ARGMAX = 1.793
 
 TRACTION_LAWS = {0: "peak-type, P1 Eq. 5", 1: "Janosi-Hanamoto"}
+CUSHION_GROUNDS = {0: "rigid (no sinkage under the cushion pressure)",
+                   1: "Wong's law on the cushion footprint (peat variant of P1 Eq. 21)"}
+DRAG_LAWS = {0: "plate soil-contact load (P2 Eq. 9)", 1: "whole cushion force (P1 Eq. 8 as printed)"}
 
 
 # --------------------------------------------------------------------------------------
@@ -150,6 +158,17 @@ class TerrainParams(Parameters):
                                   doc="true: traction from the transient shear displacement state j "
                                       "(steady state j = i L, P1 Eq. 5); false: memoryless Eq. 5 from "
                                       "the slip input")
+    L_ac: float = param(0.80, "m", "P1 Table 1 (cushion plate 0.80 x 0.68 m; must equal the plenum's L_C_len)",
+                        low=0.0, low_open=True, doc="length of the cushion plate (along the path)")
+    B_ac: float = param(0.68, "m", "P1 Table 1 (cushion plate 0.80 x 0.68 m; must equal the plenum's B_C)",
+                        low=0.0, low_open=True, doc="width of the cushion plate (across the path)")
+    cushion_ground: int = param(1, "1", "P1 Eqs. 21-24 (the surface under the cushion yields to its pressure); "
+                                "1 is the peat variant of Eq. 21 (model notes): Wong's law on the cushion footprint",
+                                choices=CUSHION_GROUNDS,
+                                doc="ground under the cushion: 0 rigid, 1 sinks under the cushion pressure")
+    drag_law: int = param(0, "1", "P2 Eq. 9 (no contact, no drag): Coulomb friction on the plate's soil "
+                          "contact load (0); P1 Eq. 8 as printed, on the whole cushion force (1)",
+                          choices=DRAG_LAWS, doc="normal load of the cushion drag R_drag")
     patch1: TerrainPatch = param(TerrainPatch(), "", "assumption: disabled", doc="soil patch 1")
     patch2: TerrainPatch = param(TerrainPatch(), "", "assumption: disabled", doc="soil patch 2")
     patch3: TerrainPatch = param(TerrainPatch(), "", "assumption: disabled", doc="soil patch 3")
@@ -158,6 +177,16 @@ class TerrainParams(Parameters):
     def D_h(self) -> float:
         """Hydraulic diameter of one track [m] (P1 Eq. 6)."""
         return hydraulic_diameter(self.B, self.L_YZ)
+
+    @property
+    def D_hc(self) -> float:
+        """Hydraulic diameter of the cushion plate [m] (P1 Eq. 6 form on 0.80 x 0.68 m: 0.735 m)."""
+        return hydraulic_diameter(self.B_ac, self.L_ac)
+
+    @property
+    def A_ac(self) -> float:
+        """Cushion plate (footprint) area L_ac B_ac [m2] (0.544 m2, P1 Table 1)."""
+        return self.L_ac * self.B_ac
 
     def soil_at(self, x: float) -> tuple[float, float, float, float, float]:
         """``(k_p, m_m, c, phi, K_w)`` at position ``x``.
@@ -355,14 +384,97 @@ def internal_resistance(W_t, v):
     return W_t / (1000.0 * G) * (222.0 + 3.0 * 3.6 * v)
 
 
-def cushion_drag(F_cushion, phi: float):
-    """Sliding drag of the cushion plate (P1 Eq. 8): :math:`R_{drag} = p'_o A_C \\tan\\varphi`.
+def cushion_drag(F_normal, phi: float):
+    """Sliding drag of the cushion plate: Coulomb friction :math:`R_{drag} = N \\tan\\varphi` [N].
 
-    ``F_cushion`` = p'_o A_C [N] (negative counts as 0), ``phi`` in degrees.
+    ``F_normal`` is the normal load of the sliding contact [N] (negative counts as 0), ``phi`` in
+    degrees.  P1 Eq. 8 as printed takes :math:`N = p'_o A_C`, the whole cushion force; the terrain
+    (``drag_law = 0``, P2 Eq. 9: no contact, no drag) passes the plate's soil-contact load
+    :func:`plate_contact` ``F_plate_soil``, which is 0 while the plate hovers.
     """
-    F = max(float(F_cushion), 0.0) if isinstance(F_cushion, (float, int)) else np.maximum(F_cushion, 0.0)
-    # P1 Eq. 8: R_drag = p'_o A_C tan(phi)
+    F = max(float(F_normal), 0.0) if isinstance(F_normal, (float, int)) else np.maximum(F_normal, 0.0)
+    # P1 Eq. 8 (with N = p'_o A_C as printed; P2 Eq. 9: N = the contact load): R_drag = N tan(phi)
     return F * math.tan(math.radians(phi))
+
+
+def cushion_ground_sinkage(p_cushion, k_p: float, m_m: float, D_hc: float, mode: int = 1):
+    """Sinkage of the ground surface under the cushion pressure alone (quasi-static) [m].
+
+    mode 1 (default): the cushion footprint is a uniformly loaded plate on peat, Wong's law
+    with the cushion's hydraulic diameter: :math:`z_g = p^{-1}(p_{cushion})`, the + root of
+    :math:`p_{cushion} = k_p z_g + 4 m_m z_g^2 / D_{hc}` (:func:`sinkage`).  This is the
+    peat variant of P1 Eq. 21 (model notes): its tangent stiffness is
+    :math:`k_F = A_C (k_p + 8 m_m z_g / D_{hc})` in place of :math:`\\rho_w g A` (Eqs. 22-23
+    then put it in series with the cushion spring).  mode 0: rigid ground, :math:`z_g = 0`.
+    Negative pressure counts as 0.
+    """
+    if mode == 0:
+        return 0.0 if isinstance(p_cushion, (float, int)) else np.zeros_like(np.asarray(p_cushion, dtype=float))
+    if mode != 1:
+        raise ParameterError("TerrainParams.cushion_ground", mode, "one of 0, 1")
+    pc = max(float(p_cushion), 0.0) if isinstance(p_cushion, (float, int)) else np.maximum(p_cushion, 0.0)
+    # P1 Eq. 21, peat variant: the ground under the cushion sinks as a plate of the cushion's
+    # footprint under p_cushion (Eq. 6 law, D_hc of the plate): z_g = p^-1(p_cushion)
+    return sinkage(pc, k_p, m_m, D_hc)
+
+
+def plate_contact(plate_clearance, p_cushion, k_p: float, m_m: float, D_hc: float, A_ac: float,
+                  mode: int = 1):
+    """Cushion plate against the ground: ``(F_plate_soil, gap, z_g, depth)``.
+
+    ``plate_clearance`` g_0 is the height of the plate/skirt bottom above the *undisturbed*
+    surface (the vehicle's H0 - z + s; < 0 below it); ``p_cushion`` the gauge cushion pressure.
+
+    .. math::
+
+        z_g &= z_g(p_{cushion}) \\quad\\text{(ground under the air alone, } p(z_g) = p_{cushion})\\\\
+        g &= g_0 + z_g \\quad\\text{(gap above the deformed ground: the plenum's plate gap)}\\\\
+        d &= \\max(-g_0, z_g) \\quad\\text{(depth of the ground surface under the footprint)}\\\\
+        F_{plate,soil} &= A_{ac}\\,\\big(p(d) - p(z_g)\\big) \\;\\ge 0
+
+    The footprint's soil carries the air pressure everywhere under the cushion; where the
+    plate/skirt bottom reaches below the air-loaded surface (g < 0) it presses the soil down to
+    its own depth d, and the soil's Wong pressure p(d) (P1 Eq. 6 on the plate's hydraulic
+    diameter) exceeds the air pressure by what the plate carries: P2 Eqs. 3-5,
+    :math:`W_{v(ac)} = (P' - P) A_{BC}` read for the plate.  Continuous at g = 0 (0 there,
+    as while hovering); with the rigid ground (mode 0) z_g = 0 and
+    :math:`F = A_{ac}\\,p(\\max(-g_0, 0))`.  ``depth`` d is the rut the cushion footprint leaves.
+    Scalars only.
+    """
+    g0 = float(plate_clearance)
+    pc = max(float(p_cushion), 0.0)
+    z_g = float(cushion_ground_sinkage(pc, k_p, m_m, D_hc, mode))
+    # gap above the air-loaded ground surface (the surface the plenum's leakage sees)
+    gap = g0 + z_g
+    if gap >= 0.0:
+        return 0.0, gap, z_g, z_g
+    depth = -g0
+    # P2 Eqs. 3-5 read for the plate: F = (p(d) - p(z_g)) A_ac, p the Wong law (P1 Eq. 6, D_hc)
+    F = A_ac * (float(pressure(depth, k_p, m_m, D_hc)) - float(pressure(z_g, k_p, m_m, D_hc)))
+    return max(F, 0.0), gap, z_g, depth
+
+
+def plate_compaction_resistance(z_g: float, depth: float, B_ac: float, k_p: float, m_m: float,
+                                D_hc: float) -> float:
+    """Compaction (bulldozing) resistance of the cushion plate in contact [N].
+
+    P1 Eq. 6 for one plate of width B_ac: the work per unit travel of pressing the soil from the
+    air-loaded surface z_g down to the plate's depth d,
+
+    .. math:: R_{c,plate} = B_{ac} \\int_{z_g}^{d} p\\,dz
+              = B_{ac}\\left[\\frac{k_p z^2}{2} + \\frac{4 m_m z^3}{3 D_{hc}}\\right]_{z_g}^{d}
+
+    0 for d <= z_g (hovering: P2 Eq. 9, the air cushion passes over the surface without a
+    plate rut; the depression z_g under the air alone is not charged, see docs/models/terrain.md).
+    """
+    if depth <= z_g:
+        return 0.0
+
+    def prim(z: float) -> float:
+        return 0.5 * k_p * z * z + 4.0 * m_m * z ** 3 / (3.0 * D_hc)
+
+    # P1 Eq. 6 form on the plate: R = B_ac int_{z_g}^{d} p dz
+    return B_ac * (prim(depth) - prim(max(z_g, 0.0)))
 
 
 def vehicle_ground_pressure(W: float, A_t: float = 0.508, A_C: float = 0.544) -> float:
@@ -440,15 +552,22 @@ class Terrain(Subsystem):
     between slip and traction at low speed that makes an explicit co-simulation spin
     the tracks out (with ``shear_transient = False`` the memoryless Eq. 5 is used).
 
-    Inputs: ``x, z, z_dot, slip, v, F_cushion``.  Outputs: ground forces, resistances
-    (magnitudes, >= 0), contact geometry and the local soil.  See docs/models/terrain.md.
+    Inputs: ``x, z, z_dot, slip, v, F_cushion, v_track, plate_clearance``.  Outputs: ground forces
+    (tracks and cushion plate), resistances (magnitudes, >= 0), contact geometry, the ground under
+    the cushion and the local soil.  See docs/models/terrain.md.
+
+    Cushion plate (issue 16): the ground under the cushion sinks by :math:`z_g = p^{-1}(p_c)` under
+    the cushion pressure (P1 Eq. 21, peat variant); a plate below that surface carries
+    :math:`F_{plate,soil} = A_{ac}(p(d) - p(z_g))`, :math:`d = -g_0` (P2 Eqs. 3-5), with the drag
+    :math:`R_{drag} = F_{plate,soil}\\tan\\varphi` (P2 Eq. 9) and the compaction
+    :math:`B_{ac}\\int_{z_g}^{d} p\\,dz` (P1 Eq. 6 on the plate).
 
     .. math::
 
         F_{support} &= \\max\\!\\left(0,\\ A_t(z) p(z) + c_z \\dot z\\right)\\ (z > 0),\\ 0\\ (z \\le 0) \\\\
         F_{traction} &= \\operatorname{sgn}(i)(A_t c + F_{support}\\tan\\varphi)\\,\\beta(|i|L/K_w)
             \\quad \\text{(P1 Eq. 5)} \\\\
-        R_{motion} &= R_c + R_{in} + R_{drag} \\quad \\text{(P1 Eqs. 6-9)}
+        R_{motion} &= R_c + R_{in} + R_{drag} + R_{c,plate} \\quad \\text{(P1 Eqs. 6-9)}
     """
 
     params_class = TerrainParams
@@ -461,14 +580,16 @@ class Terrain(Subsystem):
         Signal("v", "m/s", "ground speed"),
         Signal("F_cushion", "N", "cushion force on the ground p'_o A_C"),
         Signal("v_track", "m/s", "track speed r omega of the sprockets"),
+        Signal("plate_clearance", "m", "height of the cushion plate/skirt bottom above the undisturbed "
+               "surface (the vehicle's H0 - z + s; < 0 below it)", 1.0),
     )
     outputs = (
         Signal("F_traction", "N", "gross tractive effort of both tracks (P1 Eq. 5, no +R_drag)"),
         Signal("F_support", "N", "vertical ground force on the tracks, W_t"),
         Signal("R_c", "N", "compaction resistance (P1 Eq. 6)"),
         Signal("R_in", "N", "internal resistance (P1 Eq. 7)"),
-        Signal("R_drag", "N", "cushion drag (P1 Eq. 8)"),
-        Signal("R_motion", "N", "total motion resistance R_c + R_in + R_drag (P1 Eq. 9)"),
+        Signal("R_drag", "N", "cushion drag tan(phi) x plate contact load (P1 Eq. 8, P2 Eq. 9)"),
+        Signal("R_motion", "N", "total motion resistance R_c + R_in + R_drag + R_c_plate (P1 Eq. 9)"),
         Signal("p_ground", "Pa", "track ground pressure p(z) (Wong)"),
         Signal("contact_length", "m", "track contact length L incl. entry segment (P1 Eq. 5)"),
         Signal("A_t", "m2", "contact area of both tracks 2 B L"),
@@ -480,14 +601,24 @@ class Terrain(Subsystem):
         Signal("K_w_local", "m", "shear deformation modulus at x"),
         Signal("j", "m", "soil shear displacement at the rear of the contact (state)"),
         Signal("slip_effective", "1", "developed slip j / L that the traction sees"),
+        Signal("F_plate_soil", "N", "soil reaction on the cushion plate A_ac (p(d) - p(z_g)) (0 hovering)"),
+        Signal("R_c_plate", "N", "compaction resistance of the plate in contact (P1 Eq. 6 on the plate)"),
+        Signal("plate_gap", "m", "gap between plate/skirt bottom and the ground under the cushion "
+               "g0 + z_g (the plenum's leakage gap input; < 0 in contact)"),
+        Signal("z_ground_cushion", "m", "sinkage of the ground under the cushion pressure alone z_g "
+               "(P1 Eq. 21, peat variant)"),
+        Signal("cushion_rut_depth", "m", "depth of the ground surface under the cushion footprint max(-g0, z_g)"),
+        Signal("ground_k_p", "N/m3", "k_p of the ground under the cushion for the plenum's gap (0: rigid, "
+               "cushion_ground 0)"),
+        Signal("ground_m_m", "N/m3", "m_m of the ground under the cushion for the plenum's gap"),
     )
     feedthrough = {
         "F_traction": ("x", "z", "z_dot", "slip"),
         "F_support": ("x", "z", "z_dot"),
         "R_c": ("x", "z"),
         "R_in": ("x", "z", "z_dot", "v"),
-        "R_drag": ("x", "F_cushion"),
-        "R_motion": ("x", "z", "z_dot", "v", "F_cushion"),
+        "R_drag": ("x", "F_cushion", "plate_clearance"),
+        "R_motion": ("x", "z", "z_dot", "v", "F_cushion", "plate_clearance"),
         "p_ground": ("x", "z"),
         "contact_length": ("z",),
         "A_t": ("z",),
@@ -498,6 +629,13 @@ class Terrain(Subsystem):
         "c_local": ("x",),
         "K_w_local": ("x",),
         "slip_effective": ("z", "slip"),  # z: transient mode; slip: memoryless mode
+        "F_plate_soil": ("x", "F_cushion", "plate_clearance"),
+        "R_c_plate": ("x", "F_cushion", "plate_clearance"),
+        "plate_gap": ("x", "F_cushion", "plate_clearance"),
+        "z_ground_cushion": ("x", "F_cushion"),
+        "cushion_rut_depth": ("x", "F_cushion", "plate_clearance"),
+        "ground_k_p": ("x",),
+        "ground_m_m": ("x",),
     }
     #: the shear state relaxes with L/|v_track| >= 0.3 s (|lambda| <= 3.3 1/s; 2.4 1/s
     #: measured on the default run): RK4 at 10 ms has |lambda| dt <= 0.033
@@ -507,6 +645,8 @@ class Terrain(Subsystem):
     def __init__(self, params: TerrainParams | None = None):
         super().__init__(params)
         self._D_h = self.params.D_h
+        self._D_hc = self.params.D_hc
+        self._A_ac = self.params.A_ac
 
     def derivatives(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         if not self.params.shear_transient:
@@ -518,7 +658,7 @@ class Terrain(Subsystem):
 
     def outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
-        pos, z, z_dot, slip, v, F_cushion, _v_track = (float(val) for val in u)
+        pos, z, z_dot, slip, v, F_cushion, _v_track, clearance = (float(val) for val in u)
         k_p, m_m, c, phi, K_w = p.soil_at(pos)
         L = float(contact_length(z, p.L_YZ, p.theta, p.R_rs))
         A_t = 2.0 * p.B * L
@@ -545,9 +685,19 @@ class Terrain(Subsystem):
         R_c = float(compaction_resistance(zc, p.B, k_p, m_m, self._D_h))
         # P1 Eq. 7: internal resistance with the track load W_t = W - W_v(ac)
         R_in = float(internal_resistance(W_t, v))
-        # P1 Eq. 8: cushion drag
-        R_drag = float(cushion_drag(F_cushion, phi))
-        # P1 Eq. 9: R_t = R_c + R_in + R_drag
-        R_motion = R_c + R_in + R_drag
+        # cushion plate against the ground under the cushion (P1 Eq. 21 peat variant, P2 Eqs. 3-5):
+        # z_g = p^-1(p_c), gap = g0 + z_g, F_plate_soil = A_ac (p(max(-g0, z_g)) - p(z_g))
+        p_c = max(F_cushion, 0.0) / self._A_ac
+        F_plate_soil, plate_gap, z_g, depth = plate_contact(clearance, p_c, k_p, m_m, self._D_hc, self._A_ac,
+                                                            p.cushion_ground)
+        # P1 Eq. 6 on the plate (width B_ac): R_c,plate = B_ac int_{z_g}^{d} p dz
+        R_c_plate = plate_compaction_resistance(z_g, depth, p.B_ac, k_p, m_m, self._D_hc)
+        # P1 Eq. 8 / P2 Eq. 9: R_drag = N tan(phi), N = the plate's contact load (0 hovering) or,
+        # drag_law 1, the whole cushion force p'_o A_C as printed
+        R_drag = float(cushion_drag(F_plate_soil if p.drag_law == 0 else F_cushion, phi))
+        # P1 Eq. 9: R_t = R_c + R_in + R_drag, plus the plate's compaction resistance
+        R_motion = R_c + R_in + R_drag + R_c_plate
         return np.array([F_traction, F_support, R_c, R_in, R_drag, R_motion, p_ground, L, A_t,
-                         shear_cap, k_p, m_m, phi, c, K_w, float(x[0]), slip_eff])
+                         shear_cap, k_p, m_m, phi, c, K_w, float(x[0]), slip_eff,
+                         F_plate_soil, R_c_plate, plate_gap, z_g, depth,
+                         k_p if p.cushion_ground == 1 else 0.0, m_m if p.cushion_ground == 1 else 0.0])

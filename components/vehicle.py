@@ -7,9 +7,9 @@ and the compression ``s`` of the four cushion-plate springs.
 
     M \\dot v &= F_{traction} + T_{prop} - R_{motion}\\,\\sigma(v)
         \\quad\\text{(P1 Eq. 4, corrected: no } 2F_t\\text{)} \\\\
-    M \\dot w &= W - F_{support} - F_{plate},\\qquad F_{plate} = 4(k_s s + c_s \\dot s) = F_{lift}
+    M \\dot w &= W - F_{support} - F_{plate},\\qquad F_{plate} = 4(k_s s + c_s \\dot s) = F_{lift} + F_{plate,soil}
         \\quad\\text{(P1 Eq. 10 / P2 Eq. 14, massless plate)} \\\\
-    \\dot s &= \\frac{F_{lift} - 4 k_s s}{4 c_s}
+    \\dot s &= \\frac{F_{lift} + F_{plate,soil} - 4 k_s s}{4 c_s}
 
 with :math:`M = W/g` and the stick-slip regularised sign (resistance opposes the motion,
 never drives it, and holds a vehicle at rest while the drive is smaller than it)
@@ -157,6 +157,7 @@ class VehicleBody(Subsystem):
         Signal("F_support", "N", "vertical ground force on the tracks"),
         Signal("F_lift", "N", "cushion lift on the plate"),
         Signal("omega_sprocket", "rad/s", "sprocket speed"),
+        Signal("F_plate_soil", "N", "soil reaction on the cushion plate (terrain; 0 while it hovers)"),
     )
     outputs = (
         Signal("x", "m", "position"),
@@ -167,10 +168,10 @@ class VehicleBody(Subsystem):
         Signal("s", "m", "compression of the cushion-plate springs"),
         Signal("slip", "1", "track slip (r omega - v) / max(abs(r omega), abs(v), v_eps)"),
         Signal("v_track", "m/s", "track speed r omega"),
-        Signal("plate_gap", "m", "gap between plate/skirt and ground H0 - z + s"),
-        Signal("plate_gap_rate", "m/s", "rate of the plate gap -w + ds/dt"),
-        Signal("F_plate", "N", "force the 4 springs/dampers pass to the body (= F_lift)"),
-        Signal("load_ratio", "1", "load distribution ratio F_plate / W (P1 Eq. 3)"),
+        Signal("plate_clearance", "m", "height of the plate/skirt bottom above the undisturbed surface H0 - z + s"),
+        Signal("plate_gap_rate", "m/s", "rate of the plate clearance -w + ds/dt (the cushion volume change)"),
+        Signal("F_plate", "N", "force the 4 springs/dampers pass to the body (= F_lift + F_plate_soil)"),
+        Signal("load_ratio", "1", "load distribution ratio F_plate / W: the cushion unit's share (P1 Eq. 3)"),
         Signal("F_zf", "N", "front ground contact force per side (P1 Eq. 1)"),
         Signal("F_zr", "N", "rear ground contact force per side (P1 Eq. 2)"),
         Signal("R_applied", "N", "resistance force actually applied, R_motion sigma(v)"),
@@ -179,11 +180,11 @@ class VehicleBody(Subsystem):
         "a_x": ("F_traction", "R_motion", "T_prop"),
         "slip": ("omega_sprocket",),
         "v_track": ("omega_sprocket",),
-        "plate_gap_rate": ("F_lift",),
-        "F_plate": ("F_lift",),
-        "load_ratio": ("F_lift",),
-        "F_zf": ("F_traction", "R_motion", "T_prop", "F_lift"),
-        "F_zr": ("F_traction", "R_motion", "T_prop", "F_lift"),
+        "plate_gap_rate": ("F_lift", "F_plate_soil"),
+        "F_plate": ("F_lift", "F_plate_soil"),
+        "load_ratio": ("F_lift", "F_plate_soil"),
+        "F_zf": ("F_traction", "R_motion", "T_prop", "F_lift", "F_plate_soil"),
+        "F_zr": ("F_traction", "R_motion", "T_prop", "F_lift", "F_plate_soil"),
         "R_applied": ("F_traction", "R_motion", "T_prop"),
     }
     #: own-state eigenvalues with the inputs held: -k_s/c_s = -20 1/s (plate) and, near
@@ -200,17 +201,18 @@ class VehicleBody(Subsystem):
         """(a_x, applied resistance, dw/dt, ds/dt)."""
         p = self.params
         v, s = x[1], x[4]
-        F_traction, R_motion, T_prop, F_support, F_lift, _omega = u
+        F_traction, R_motion, T_prop, F_support, F_lift, _omega, F_soil = u
         R = max(float(R_motion), 0.0)
         F_drive = F_traction + T_prop
         # resistance opposes the motion (stick-slip regularised sign)
         R_applied = R * resistance_sign(F_drive, R, v, p.v_eps)
         # P1 Eq. 4 corrected: M a_x = F_tracks + T_prop - R_t sigma(v)
         a_x = (F_drive - R_applied) / p.M
-        # P2 Eq. 14 / P1 Eq. 10 corrected, massless plate: 4(k_s s + c_s ds/dt) = F_lift
-        s_dot = (F_lift - 4.0 * p.k_s * s) / (4.0 * p.c_s)
-        # heave, z down: M dw/dt = W - F_support - F_plate, F_plate = F_lift
-        w_dot = (p.W - F_support - F_lift) / p.M
+        # P2 Eq. 14 / P1 Eq. 10 corrected, massless plate: 4(k_s s + c_s ds/dt) = F_lift + F_plate_soil
+        F_plate = F_lift + F_soil
+        s_dot = (F_plate - 4.0 * p.k_s * s) / (4.0 * p.c_s)
+        # heave, z down: M dw/dt = W - F_support - F_plate, F_plate = F_lift + F_plate_soil
+        w_dot = (p.W - F_support - F_plate) / p.M
         return a_x, R_applied, w_dot, s_dot
 
     def derivatives(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -220,16 +222,18 @@ class VehicleBody(Subsystem):
     def outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
         pos, v, z, w, s = (float(val) for val in x)
-        F_lift, omega = float(u[4]), float(u[5])
+        F_lift, omega, F_soil = float(u[4]), float(u[5]), float(u[6])
         a_x, R_applied, _, s_dot = self._rates(x, u)
         v_track = p.r_sprocket * omega
         slip = slip_ratio(v_track, v, p.v_eps)
-        # plate/skirt clearance above the ground: H0 - z + s
-        plate_gap = p.H0 - z + s
+        # plate/skirt clearance above the undisturbed surface: H0 - z + s (the terrain adds the
+        # sinkage z_g of the ground under the cushion for the plenum's gap)
+        plate_clearance = p.H0 - z + s
         plate_gap_rate = -w + s_dot
-        F_plate = F_lift
+        # the massless plate passes the air and soil forces on it to the body
+        F_plate = F_lift + F_soil
         # P1 Eq. 3: delta = W_v(ac) / W with W_v(ac) = F_c
         load_ratio = F_plate / p.W
         F_zf, F_zr = axle_loads(p, a_x, F_plate)
-        return np.array([pos, v, a_x, z, w, s, slip, v_track, plate_gap, plate_gap_rate, F_plate,
+        return np.array([pos, v, a_x, z, w, s, slip, v_track, plate_clearance, plate_gap_rate, F_plate,
                          load_ratio, F_zf, F_zr, R_applied])

@@ -40,7 +40,16 @@ def test_traction_peak_constants():
     assert xs[f.argmax()] == pytest.approx(X_PEAK, abs=2e-5)
     assert f.max() == pytest.approx(F_PEAK, rel=1e-12)
     p = ControllerParams()
-    assert slip_reference(p) == pytest.approx(0.9 * X_PEAK * 0.0124 / 1.0, rel=1e-12)
+    # the slip limit from the plant's contact length L(z) (P1 Eq. 5), at the set point 65 mm:
+    # L = 0.065 / tan 30 deg + 1.0 + 0.1 sin 30 deg = 1.1626 m (issue 16; it was the assumed 1.0 m)
+    L65 = 0.065 / math.tan(math.radians(30.0)) + 1.0 + 0.1 * 0.5
+    assert p.L_track == pytest.approx(L65, rel=1e-14)
+    assert slip_reference(p) == pytest.approx(0.9 * X_PEAK * 0.0124 / L65, rel=1e-12)
+    for z in (0.0, 0.03, 0.1, 0.15):
+        L = z / math.tan(math.radians(30.0)) + 1.05
+        assert slip_reference(p, z) == pytest.approx(0.9 * X_PEAK * 0.0124 / L, rel=1e-12)
+        # always below the plant's true traction peak at that sinkage
+        assert slip_reference(p, z) < X_PEAK * 0.0124 / L
     # mode 1 (tractive-efficiency optimum) lies below the traction peak
     i_te = slip_reference(p.replace(slip_ref_mode=1))
     assert 0.0 < i_te < X_PEAK * 0.0124
@@ -127,20 +136,48 @@ def test_anti_windup_keeps_the_integrator_bounded():
 def test_slip_limiter_reduces_voltage_when_slip_exceeds_reference():
     ctl = Controller()
     x = ctl.initial_state()
-    i_ref = ctl.slip_ref
-    ys = [ctl.outputs_of(10.0, x, np.array([2.0, s, 0.0, 0.0, 12.0])) for s in (i_ref, i_ref + 0.02, i_ref + 0.05)]
+    i_ref = ctl.slip_ref   # at the set point z_ref = 65 mm, which the inputs give
+    p = ctl.params
+    z = p.z_ref
+    ys = [ctl.outputs_of(10.0, x, np.array([2.0, s, z, 0.0, 12.0])) for s in (i_ref, i_ref + 0.02, i_ref + 0.05)]
     V = [_out(y, "track_voltage_cmd") for y in ys]
     assert all(_out(y, "slip_limit_active") == 1.0 for y in ys)
     assert V[0] > V[1] > V[2]
     assert V[0] - V[1] == pytest.approx(ctl.params.k_slip * 0.02, rel=1e-9)
     # at the reference slip the limit is back-EMF of the sprocket speed plus the drop of the traction current
-    emf = ctl.params.K_e * ctl.params.gear * 2.0 / (ctl.params.r_sprocket * (1 - i_ref))
-    assert V[0] == pytest.approx(emf + ctl.v_trac, rel=1e-12)
+    emf = p.K_e * p.gear * 2.0 / (p.r_sprocket * (1 - i_ref))
+    # traction at i_ref with L(z) and all weight on the tracks (p_cushion = 0), P1 Eq. 5:
+    L = z / math.tan(math.radians(30.0)) + 1.05
+    F_ref = (2 * 0.254 * L * 380.0 + 3433.5 * math.tan(math.radians(20.0))) * wong_bracket(i_ref * L / 0.0124)
+    v_trac = p.R_a * p.r_sprocket * F_ref / (p.n_motors * p.gear * p.eta_g * p.K_t)
+    assert V[0] == pytest.approx(emf + v_trac, rel=1e-12)
+    # the cushion's share of the load lowers the traction cap, hence the limiter's current
+    pc = 1500.0
+    y = ctl.outputs_of(10.0, x, np.array([2.0, i_ref, z, pc, 12.0]))
+    F_ref_c = (2 * 0.254 * L * 380.0 + (3433.5 - 0.544 * pc) * math.tan(math.radians(20.0))) * wong_bracket(
+        i_ref * L / 0.0124)
+    assert _out(y, "F_traction_cap") == pytest.approx(F_ref_c / wong_bracket(i_ref * L / 0.0124) * F_PEAK, rel=1e-12)
+    assert _out(y, "track_voltage_cmd") == pytest.approx(
+        emf + p.R_a * p.r_sprocket * F_ref_c / (p.n_motors * p.gear * p.eta_g * p.K_t), rel=1e-12)
     # standstill: no slip feedback, the stall voltage gives the traction F(i_ref)
-    y = ctl.outputs_of(0.0, x, np.array([0.0, 1.0, 0.0, 0.0, 12.0]))
+    y = ctl.outputs_of(0.0, x, np.array([0.0, 1.0, z, 0.0, 12.0]))
     assert _out(y, "track_voltage_cmd") == pytest.approx(0.0)  # v_ref(0) = 0
-    y = ctl.outputs_of(1.0, x, np.array([0.0, 1.0, 0.0, 0.0, 12.0]))
-    assert _out(y, "track_voltage_cmd") == pytest.approx(ctl.v_trac, rel=1e-12)
+    y = ctl.outputs_of(1.0, x, np.array([0.0, 1.0, z, 0.0, 12.0]))
+    assert _out(y, "track_voltage_cmd") == pytest.approx(v_trac, rel=1e-12)
+
+
+def test_slip_limit_follows_the_sinkage():
+    """slip_ref = 0.9 X_PEAK K_w / L(z): lower at deeper sinkage (longer contact), as the plant's peak."""
+    ctl = Controller()
+    x = ctl.initial_state()
+    refs = []
+    for z in (0.03, 0.065, 0.12):
+        y = ctl.outputs_of(10.0, x, np.array([2.0, 0.0, z, 0.0, 12.0]))
+        L = z / math.tan(math.radians(30.0)) + 1.05
+        assert _out(y, "contact_length") == pytest.approx(L, rel=1e-14)
+        assert _out(y, "slip_ref") == pytest.approx(0.9 * X_PEAK * 0.0124 / L, rel=1e-12)
+        refs.append(_out(y, "slip_ref"))
+    assert refs[0] > refs[1] > refs[2]
 
 
 def test_fan_off_below_limit_and_cushion_loop_holds_sinkage():
@@ -182,9 +219,25 @@ def test_fan_off_below_limit_and_cushion_loop_holds_sinkage():
     assert abs(x[1]) < 1.0
 
 
+def test_propeller_commanded_at_the_traction_limit():
+    """prop_mode 0 (default): no thrust below prop_slip_on x slip_ref, a linear ramp to prop_T_max at slip_ref."""
+    p = ControllerParams()
+    ctl = Controller(p)
+    x = ctl.initial_state()
+    i_ref = ctl.slip_ref
+    for frac, want in ((0.0, 0.0), (0.5, 0.0), (0.7, 0.0), (0.85, 0.5), (1.0, 1.0), (2.0, 1.0)):
+        y = ctl.outputs_of(5.0, x, np.array([2.5, frac * i_ref, p.z_ref, 1500.0, 12.0]))
+        assert _out(y, "thrust_cmd") == pytest.approx(want * p.prop_T_max, rel=1e-9, abs=1e-9), frac
+        if want == 0.0:
+            assert _out(y, "prop_voltage_cmd") == 0.0
+    # faded in with speed like the slip feedback
+    y = ctl.outputs_of(5.0, x, np.array([0.15, i_ref, p.z_ref, 0.0, 12.0]))
+    assert _out(y, "thrust_cmd") == pytest.approx(0.5 * p.prop_T_max, rel=1e-12)
+
+
 def test_propeller_inverse_and_clipping():
     from scipy.optimize import brentq
-    p = ControllerParams()
+    p = ControllerParams(prop_mode=1)
     ctl = Controller(p)
     x = ctl.initial_state()
     x[2] = 48.0  # sampled bus voltage (state): a high bus so the inverse is not clipped
@@ -208,7 +261,7 @@ def test_propeller_inverse_and_clipping():
 def test_propeller_inverse_matches_propeller_component():
     prop_mod = pytest.importorskip("heactv.components.propeller")
     prop = prop_mod.Propeller()
-    ctl = Controller()
+    ctl = Controller(ControllerParams(prop_mode=1))
     for pc, v_air in ((150.0, 0.0), (400.0, 2.78)):
         y = ctl.outputs_of(0.0, ctl.initial_state(), np.array([v_air, 0.0, 0.0, pc, 12.0]))
         V, T = _out(y, "prop_voltage_cmd"), _out(y, "thrust_cmd")

@@ -69,6 +69,30 @@ def test_short_run_tracks_speed():
                                1000 * np.sqrt(np.mean((cols["estimator.z_hat"][sel] - cols["vehicle.z"][sel]) ** 2)),
                                rtol=1e-12)
     assert e["estimator_sinkage_rmse_mm"] == summary["estimator_sinkage_rmse_mm"]
+    # the energy split (issue 16): the loads' energy is what the battery (net) and the recharger gave
+    loads = summary["energy_tracks_Wh"] + summary["energy_fan_Wh"] + summary["energy_propeller_Wh"]
+    supplied = summary["energy_used_Wh"] + summary["energy_recharger_Wh"]
+    assert loads > 0.0 and summary["energy_tracks_Wh"] > 0.0
+    # trapezoid of 10 ms power samples against the electrical FMU's RK4 energy states
+    assert loads == pytest.approx(supplied, rel=2e-2), (loads, supplied)
+
+
+def test_cushion_contact_wiring(system):
+    """Issue 16: the plate's soil reaction reaches the vehicle and the plenum adds the ground's
+    sinkage with the terrain's soil; in the first second the plate, pressed 36 mm into the peat at
+    rest (H0 = 50 mm, z0 = 85.6 mm), carries a soil reaction and its drag."""
+    text = "\n".join(str(c) for c in system.connections)
+    for a, b in (("vehicle.plate_clearance", "terrain.plate_clearance"), ("vehicle.plate_clearance", "plenum.plate_gap"),
+                 ("terrain.ground_k_p", "plenum.ground_k_p"), ("terrain.ground_m_m", "plenum.ground_m_m"),
+                 ("terrain.F_plate_soil", "vehicle.F_plate_soil")):
+        assert a in text and b in text, (a, b)
+    res = run(system, system.experiment.replace(stop_time=1.0))
+    F = np.asarray(res.column("terrain.F_plate_soil"))
+    R = np.asarray(res.column("terrain.R_drag"))
+    assert F[0] > 1000.0 and np.all(F >= 0.0)
+    np.testing.assert_allclose(R, F * np.tan(np.radians(20.0)), rtol=1e-12, atol=1e-9)
+    gap = np.asarray(res.column("terrain.plate_gap"))
+    np.testing.assert_allclose(np.asarray(res.column("plenum.gap_to_ground")), gap, rtol=0, atol=1e-12)
 
 
 def test_build_runs_in_a_child_process_and_reports_its_failure(tmp_path):

@@ -67,8 +67,11 @@ def test_coulomb_counting_constant_current():
 
 
 def test_soc_is_charge_integral_default_battery():
-    model = Electrical(ElectricalParams(soc0=0.7))
-    times, _, y = _series(model, lambda t: [6.0, 50.0, 1500.0, 800.0], 60.0, 0.01)
+    # a smooth current (the chopper's current limit, issue 16, puts a kink in i(t) that Simpson's
+    # rule and RK4 integrate to ~2e-7 only): 4 V from rest draws 200 A per motor, under 5 x rated
+    model = Electrical(ElectricalParams(soc0=0.7, overload=5.0))
+    times, _, y = _series(model, lambda t: [4.0, 50.0, 1500.0, 800.0], 60.0, 0.01)
+    assert np.max(y["i_motor"]) < model.params.i_motor_max
     q = simpson(y["i_batt"], x=times)
     assert 0.7 - y["soc"][-1] == pytest.approx(q / (3600.0 * 600.0), rel=1e-7)  # Simpson error
 
@@ -112,9 +115,33 @@ def test_bus_equations_hold():
         P = y["P_track_electric"] + 900.0 + 700.0 - 1500.0
         assert y["v_bus"] * y["i_batt"] == pytest.approx(P, rel=1e-12)
         v_m = y["P_track_electric"] / (2 * y["i_motor"])
-        assert v_m == pytest.approx(min(cmd, y["v_bus"]), rel=1e-12)
-        assert y["i_motor"] == pytest.approx((v_m - par.K_e * par.G * 10.0) / par.R_a, rel=1e-12)
+        e = par.K_e * par.G * 10.0
+        # the chopper's current limit (issue 16) caps the motor voltage at e + R_a i_max
+        assert v_m == pytest.approx(min(cmd, y["v_bus"], e + par.R_a * par.i_motor_max), rel=1e-12)
+        assert y["i_motor"] == pytest.approx((v_m - e) / par.R_a, rel=1e-12)
+        assert y["i_motor"] <= par.i_motor_max * (1 + 1e-12)
         assert y["tau_motor"] == pytest.approx(par.K_e * y["i_motor"], rel=1e-15)
+    # well below the limit: the command sets the motor voltage
+    y = model.output_dict(0.0, np.array([0.6, 0.05, 25.0, 1.0, 0.0, 0.0]), np.array([10.5, 0.0, 0.0, 0.0]))
+    assert y["i_motor"] == pytest.approx((10.5 - par.K_e * par.G * 25.0) / par.R_a, rel=1e-12)
+    assert y["i_motor"] < par.i_motor_max
+
+
+def test_track_motor_current_limit_from_the_rating():
+    """i_max = overload x tau_rated / K_t (0.5 kW @ 2.94 N m, P1/P2): 45.2 A rated, 67.8 A at 1.5x."""
+    par = ElectricalParams()
+    assert par.i_motor_rated == pytest.approx(2.94 / 0.065, rel=1e-15)
+    assert par.i_motor_max == pytest.approx(1.5 * 2.94 / 0.065, rel=1e-15)
+    model = Electrical(par)
+    for omega in (0.0, 5.0, 20.0):
+        for cmd in (12.0, 30.0):
+            y = model.output_dict(0.0, np.array([0.9, 0.0, omega, 0.0, 0.0, 0.0]), np.array([cmd, 0.0, 0.0, 0.0]))
+            assert y["i_motor"] == pytest.approx(par.i_motor_max, rel=1e-12)
+            assert y["tau_motor"] == pytest.approx(1.5 * 2.94, rel=1e-12)
+    # a stronger overload factor lets more current through
+    y = Electrical(ElectricalParams(overload=3.0)).output_dict(
+        0.0, np.array([0.9, 0.0, 0.0, 0.0, 0.0, 0.0]), np.array([12.0, 0.0, 0.0, 0.0]))
+    assert y["i_motor"] == pytest.approx(3.0 * 2.94 / 0.065, rel=1e-12)
 
 
 def test_battery_current_root_and_limit():
@@ -202,7 +229,7 @@ def test_loaded_steady_state_and_no_regeneration():
 
 
 @pytest.mark.parametrize("changes", [{"n_batt": 0}, {"soc_engine_off": 0.2}, {"v_oc_full": 11.0},
-                                     {"C_Ah": 0.0}, {"eta_g": 1.5}])
+                                     {"C_Ah": 0.0}, {"eta_g": 1.5}, {"overload": 0.9}])
 def test_invalid_parameters(changes):
     with pytest.raises(ParameterError):
         ElectricalParams().replace(**changes)

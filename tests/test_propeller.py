@@ -92,12 +92,28 @@ def test_steady_state_torque_balance(V, v_air):
 
 
 def test_design_point():
-    """About 100 N static thrust at 12 V, ~1.07 kW electrical: the documented design point."""
+    """Sized to P2's 1.8-2.2 kW (issue 16): about 150 N static thrust at 12 V, 2.03 kW electrical,
+    2.16 kW at 10 km/h."""
     model = Propeller()
-    w = model.steady_speed(12.0)
-    y = model.output_dict(0.0, np.array([w]), np.array([12.0, 0.0]))
-    assert 95.0 < y["thrust"] < 105.0
-    assert 1000.0 < y["P_electric"] < 1150.0
+    for v_air, (T_lo, T_hi) in ((0.0, (148.0, 158.0)), (2.78, (145.0, 155.0))):
+        w = model.steady_speed(12.0, v_air)
+        y = model.output_dict(0.0, np.array([w]), np.array([12.0, v_air]))
+        assert T_lo < y["thrust"] < T_hi
+        assert 1800.0 <= y["P_electric"] <= 2200.0, y["P_electric"]
+        assert y["current"] < model.params.i_max
+
+
+def test_current_limit_at_spin_up():
+    """The ESC caps the current at i_max: a start from rest at 12 V draws i_max, not 12 V / R_a."""
+    par = PropellerParams()
+    model = Propeller(par)
+    y = model.output_dict(0.0, np.array([0.0]), np.array([12.0, 0.0]))
+    assert y["current"] == par.i_max
+    assert y["P_electric"] == pytest.approx(par.R_a * par.i_max ** 2, rel=1e-12)
+    xs = _run(model, np.array([12.0, 0.0]), 3.0, 0.01)
+    for x in xs:
+        yk = model.output_dict(0.0, x, np.array([12.0, 0.0]))
+        assert yk["current"] <= par.i_max and yk["P_electric"] <= 12.0 * par.i_max
 
 
 def test_zero_voltage_spins_down():

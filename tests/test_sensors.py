@@ -141,3 +141,20 @@ def test_fmu_equals_component_and_rollback_is_bit_identical(fmu_path):
     np.testing.assert_allclose(first, ref, rtol=0, atol=1e-12)
     assert np.array_equal(again, first)
     assert np.array_equal(third, first)
+
+
+def test_battery_current_range_fits_the_bus():
+    """The current transducer's range covers the 300-370 A bus (issue 16) and clips beyond it."""
+    p = SensorParams()
+    assert p.i_batt_range >= 370.0 + 6 * p.i_batt_sigma
+    j = SENSOR_NAMES.index("i_batt")
+    times = np.arange(0.0, 1.0, 0.01)
+    for true, expect_clipped in ((350.0, False), (900.0, True), (-900.0, True)):
+        u = _inputs(len(times))
+        u[:, j] = true
+        y = simulate(Sensors(SensorParams(seed=3)), times, u)[:, _col("i_batt_meas")]
+        if expect_clipped:
+            assert np.all(np.abs(y[1:]) == p.i_batt_range)
+        else:
+            assert np.all(np.abs(y[1:] - true) < 6 * p.i_batt_sigma)
+            assert np.std(y[1:]) > 0.2 * p.i_batt_sigma

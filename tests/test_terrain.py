@@ -33,7 +33,7 @@ def reference_params() -> T.TerrainParams:
 
 
 def reference_series():
-    """Times and inputs (x, z, z_dot, slip, v, F_cushion, v_track) of the reference run."""
+    """Times and inputs (x, z, z_dot, slip, v, F_cushion, v_track, plate_clearance) of the reference run."""
     h, n = 0.05, 81
     times = 0.0 + np.arange(n) * h
     k = np.arange(n)
@@ -44,7 +44,9 @@ def reference_series():
     v = 2.78 * np.sin(0.05 * k)
     F_cushion = 1500.0 * (0.5 + 0.5 * np.sin(0.2 * k)) - 100.0 * (k % 13 == 0)
     v_track = v / np.clip(1.0 - slip, 0.5, None)   # consistent with the slip where driving
-    return times, np.column_stack([x, z, z_dot, slip, v, F_cushion, v_track])
+    # the plate from hovering 30 mm high to 60 mm below the undisturbed surface (contact)
+    clearance = 0.03 - 0.09 * (0.5 + 0.5 * np.sin(0.15 * k))
+    return times, np.column_stack([x, z, z_dot, slip, v, F_cushion, v_track, clearance])
 
 
 def write_reference(path: Path = REFERENCE) -> None:
@@ -162,8 +164,8 @@ def test_presets():
 STEADY = {"shear_transient": False}   # the memoryless P1 Eq. 5 (closed-form checks)
 
 
-def _out(model, x=1.0, z=0.08, z_dot=0.0, slip=0.2, v=1.0, F_cushion=500.0, v_track=1.25):
-    return model.output_dict(0.0, np.zeros(1), np.array([x, z, z_dot, slip, v, F_cushion, v_track]))
+def _out(model, x=1.0, z=0.08, z_dot=0.0, slip=0.2, v=1.0, F_cushion=500.0, v_track=1.25, clearance=1.0):
+    return model.output_dict(0.0, np.zeros(1), np.array([x, z, z_dot, slip, v, F_cushion, v_track, clearance]))
 
 
 def test_outputs_closed_form():
@@ -178,9 +180,15 @@ def test_outputs_closed_form():
     Ft = cap * (math.e / xx - (1 + 1 / xx) * math.exp(1 - xx))
     assert_allclose([y["contact_length"], y["A_t"], y["p_ground"], y["F_support"], y["shear_cap"],
                      y["F_traction"]], [L, A, p, Fs, cap, Ft], rtol=1e-12, err_msg="P1 Eq. 5")
-    assert_allclose(y["R_motion"], y["R_c"] + y["R_in"] + y["R_drag"], rtol=1e-15, err_msg="P1 Eq. 9")
+    assert_allclose(y["R_motion"], y["R_c"] + y["R_in"] + y["R_drag"] + y["R_c_plate"], rtol=1e-15,
+                    err_msg="P1 Eq. 9 (+ the plate's compaction)")
     assert_allclose(y["R_in"], T.internal_resistance(Fs, 1.5), rtol=1e-15)
-    assert_allclose(y["R_drag"], 800 * math.tan(math.radians(20)), rtol=1e-15)
+    # the plate hovers (clearance 1 m): no contact, no drag (P2 Eq. 9)
+    assert y["R_drag"] == 0.0 and y["F_plate_soil"] == 0.0 and y["R_c_plate"] == 0.0
+    # P1 Eq. 8 as printed (drag_law 1): the whole cushion force slides
+    y1 = _out(T.Terrain(T.TerrainParams(drag_law=1, **STEADY)), z=0.08, z_dot=0.02, slip=0.15, v=1.5,
+              F_cushion=800.0)
+    assert_allclose(y1["R_drag"], 800 * math.tan(math.radians(20)), rtol=1e-15)
 
 
 def test_out_of_contact_and_support_nonnegative():
@@ -251,20 +259,25 @@ def test_feedthrough_is_exact():
     m = T.Terrain(p)
     p = p.replace(shear_transient=False)
     m = T.Terrain(p)
-    base = np.array([14.99, 0.08, 0.01, 0.2, 1.0, 500.0, 1.25])
-    delta = np.array([0.02, 0.01, 0.02, 0.05, 0.5, 100.0, 0.3])
+    # the plate 30 mm below the undisturbed surface, in contact (z_g = 15 mm under 919 Pa), and
+    # hovering 10 mm above it: an output depends on an input iff it changes in one of the two
+    delta = np.array([0.02, 0.01, 0.02, 0.05, 0.5, 100.0, 0.3, -0.005])
     names = [s.name for s in m.inputs]
-    y0 = m.output_dict(0.0, np.zeros(1), base)
-    for j, name in enumerate(names):
-        u = base.copy()
-        u[j] += delta[j]
-        y1 = m.output_dict(0.0, np.zeros(1), u)
-        for out in y0:
-            listed = name in m.feedthrough.get(out, ())
-            if out == "slip_effective" and name == "z":
-                continue  # listed for the transient mode (j / L(z)); this test runs the memoryless one
-            changed = y1[out] != y0[out]
-            assert changed == listed, f"{out} vs {name}: changed={changed}, listed={listed}"
+    changed: dict = {}
+    for clearance in (-0.03, 0.01):
+        base = np.array([14.99, 0.08, 0.01, 0.2, 1.0, 500.0, 1.25, clearance])
+        y0 = m.output_dict(0.0, np.zeros(1), base)
+        for j, name in enumerate(names):
+            u = base.copy()
+            u[j] += delta[j]
+            y1 = m.output_dict(0.0, np.zeros(1), u)
+            for out in y0:
+                changed[out, name] = changed.get((out, name), False) or y1[out] != y0[out]
+    for (out, name), ch in changed.items():
+        listed = name in m.feedthrough.get(out, ())
+        if out == "slip_effective" and name == "z":
+            continue  # listed for the transient mode (j / L(z)); this test runs the memoryless one
+        assert ch == listed, f"{out} vs {name}: changed={ch}, listed={listed}"
 
 
 # ----------------------------------------------------------------------------- FMU
@@ -343,7 +356,7 @@ def test_transient_shear_reaches_the_steady_law():
     transient = T.Terrain()
     steady = T.Terrain(T.TerrainParams(**STEADY))
     v_track, slip, z = 2.8, 0.02, 0.07
-    u = np.array([1.0, z, 0.0, slip, v_track * (1 - slip), 0.0, v_track])
+    u = np.array([1.0, z, 0.0, slip, v_track * (1 - slip), 0.0, v_track, 1.0])
     x = transient.advance(0.0, 20.0, np.zeros(1), u)      # 20 s >> L / v_track = 0.37 s
     L = transient.output_dict(0.0, x, u)["contact_length"]
     assert_allclose(x[0], slip * L, rtol=1e-9, err_msg="steady shear displacement j = i L")

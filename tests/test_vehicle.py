@@ -23,7 +23,7 @@ M = 3433.5 / 9.81   # 350 kg
 
 
 def reference_series():
-    """Times and inputs (F_traction, R_motion, T_prop, F_support, F_lift, omega_sprocket)."""
+    """Times and inputs (F_traction, R_motion, T_prop, F_support, F_lift, omega_sprocket, F_plate_soil)."""
     h, n = 0.02, 151
     times = 0.0 + np.arange(n) * h
     k = np.arange(n)
@@ -34,7 +34,8 @@ def reference_series():
     F_support = 3433.5 - 1200.0 * (k > 40) + 200.0 * np.sin(0.3 * k)
     F_lift = np.where(k > 40, 1200.0, 0.0)
     omega = np.minimum(k * 0.5, 30.0)
-    return times, np.column_stack([F_traction, R_motion, T_prop, F_support, F_lift, omega])
+    F_plate_soil = np.where(k > 80, 300.0 + 100.0 * np.sin(0.2 * k), 0.0)   # the plate touches down
+    return times, np.column_stack([F_traction, R_motion, T_prop, F_support, F_lift, omega, F_plate_soil])
 
 
 def write_reference(path: Path = REFERENCE) -> None:
@@ -66,7 +67,7 @@ def test_static_equilibrium_coupled_with_terrain():
     def f(t, X):
         pos, v, z, w, s = X
         yv = veh.output_dict(t, X, _inputs())   # slip, v for the terrain (no input feedthrough)
-        yt = ter.output_dict(t, zero, np.array([pos, z, w, yv["slip"], v, 0.0, yv["v_track"]]))
+        yt = ter.output_dict(t, zero, np.array([pos, z, w, yv["slip"], v, 0.0, yv["v_track"], 1.0]))
         u = _inputs(F_traction=yt["F_traction"], R_motion=yt["R_motion"], F_support=yt["F_support"])
         return veh.derivatives(t, X, u)
 
@@ -164,7 +165,7 @@ def test_plate_and_heave():
     x = m.advance(0.0, 2.0, m.initial_state(), u)
     assert_allclose(x[4], 1200.0 / (4 * p.k_s), rtol=1e-10, err_msg="s -> F_lift / (4 k_s)")
     y = m.output_dict(2.0, x, u)
-    assert_allclose(y["plate_gap"], p.H0 - x[2] + x[4], rtol=1e-15)
+    assert_allclose(y["plate_clearance"], p.H0 - x[2] + x[4], rtol=1e-15)
     assert y["F_plate"] == 1200.0
     assert_allclose(x[2], p.z0, rtol=1e-15, err_msg="balanced heave: no motion")
     # heave acceleration and plate rate closed forms
@@ -177,6 +178,13 @@ def test_plate_and_heave():
     assert_allclose(y["plate_gap_rate"], -0.1 + s_dot, rtol=1e-14)
     assert_allclose(4 * (p.k_s * 0.01 + p.c_s * s_dot), y["F_plate"], rtol=1e-14,
                     err_msg="F_plate = 4(k_s s + c_s ds/dt)")
+    # with a soil reaction on the plate: the springs carry air + soil, the body feels both
+    u = _inputs(F_lift=500.0, F_support=2000.0, F_plate_soil=300.0)
+    d = m.derivatives(0.0, X, u)
+    s_dot = (800.0 - 4 * p.k_s * 0.01) / (4 * p.c_s)
+    assert_allclose(d, [0.0, 0.0, 0.1, (3433.5 - 2000.0 - 800.0) / M, s_dot], rtol=1e-14)
+    y = m.output_dict(0.0, X, u)
+    assert_allclose([y["F_plate"], y["load_ratio"]], [800.0, 800.0 / 3433.5], rtol=1e-14)
 
 
 @pytest.mark.parametrize("kw, name", [
@@ -192,8 +200,8 @@ def test_invalid_parameters(kw, name):
 def test_feedthrough_is_exact():
     """An output changes with an input iff the input is listed (checked moving and sticking)."""
     m = V.VehicleBody()
-    cases = [(np.array([1.0, 0.5, 0.08, 0.01, 0.005]), np.array([800.0, 300.0, 50.0, 3000.0, 400.0, 10.0])),
-             (np.array([1.0, 0.001, 0.08, 0.01, 0.005]), np.array([100.0, 300.0, 50.0, 3000.0, 400.0, 10.0]))]
+    cases = [(np.array([1.0, 0.5, 0.08, 0.01, 0.005]), np.array([800.0, 300.0, 50.0, 3000.0, 400.0, 10.0, 200.0])),
+             (np.array([1.0, 0.001, 0.08, 0.01, 0.005]), np.array([100.0, 300.0, 50.0, 3000.0, 400.0, 10.0, 200.0]))]
     changed = {}
     for X, base in cases:
         y0 = m.output_dict(0.0, X, base)

@@ -48,7 +48,16 @@ CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("plenum.F_lift", "vehicle.F_lift"),
     ("propeller.thrust", "vehicle.T_prop"),
     ("electrical.omega_sprocket", "vehicle.omega_sprocket"),
-    ("vehicle.plate_gap", "plenum.plate_gap"),
+    # cushion-ground contact (issue 16): the vehicle's plate height above the undisturbed surface
+    # goes to the terrain (the plate's soil reaction back to the vehicle) and to the plenum, which
+    # adds the sinkage of the ground under its own pressure with the terrain's soil (the same law
+    # as the terrain's, evaluated inside the plenum's stiff pressure step: an explicit exchange of
+    # the gap through the terrain made a period-2 oscillation at 10 ms)
+    ("vehicle.plate_clearance", "terrain.plate_clearance"),
+    ("vehicle.plate_clearance", "plenum.plate_gap"),
+    ("terrain.ground_k_p", "plenum.ground_k_p"),
+    ("terrain.ground_m_m", "plenum.ground_m_m"),
+    ("terrain.F_plate_soil", "vehicle.F_plate_soil"),
     ("vehicle.plate_gap_rate", "plenum.plate_gap_rate"),
     ("vehicle.v", "propeller.v_air"),
     ("terrain.F_traction", "electrical.F_traction"),

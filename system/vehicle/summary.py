@@ -11,7 +11,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["SUMMARY", "summarize", "estimator_errors", "ESTIMATOR_RMSE_T_SKIP", "ESTIMATOR_RMSE_V_MIN"]
+__all__ = ["SUMMARY", "ENERGY_SPLIT", "summarize", "estimator_errors", "ESTIMATOR_RMSE_T_SKIP", "ESTIMATOR_RMSE_V_MIN"]
 
 #: the estimator RMSEs leave out the first second (the filter converging from its initial
 #: guess: z0 = 0 against ~86 mm true static sinkage)
@@ -87,6 +87,25 @@ def _energy_Wh(columns) -> float | None:
     return None if e is None else e / 3600.0
 
 
+def _integral_Wh(name: str):
+    """Time integral of a recorded power column [W] in Wh (trapezoid over the recorded samples)."""
+    def quantity(columns) -> float | None:
+        c, t = _col(columns, name), _col(columns, "time")
+        if c is None or t is None or len(t) < 2:
+            return None
+        return float(np.trapezoid(c, t)) / 3600.0
+    return quantity
+
+
+#: the energy split: (summary name, recorded power column, what it is)
+ENERGY_SPLIT: tuple[tuple[str, str, str], ...] = (
+    ("energy_tracks_Wh", "electrical.P_track_electric", "electrical energy of both track motors"),
+    ("energy_fan_Wh", "plenum.P_fan_electric", "electrical energy of the cushion fan"),
+    ("energy_propeller_Wh", "propeller.P_electric", "electrical energy of the propeller motor"),
+    ("energy_recharger_Wh", "electrical.P_charge", "energy the engine/alternator delivered to the bus"),
+)
+
+
 def _estimator(key: str):
     return lambda columns: estimator_errors(columns)[key]
 
@@ -105,6 +124,7 @@ SUMMARY: dict[str, tuple[str, str, Any]] = {
                                      lambda c: _time_mean(c, "vehicle.load_ratio")),
     "energy_used_Wh": ("Wh", "battery energy drawn", _energy_Wh),
     "final_soc": ("1", "battery state of charge at the end", lambda c: _last(c, "electrical.soc")),
+    **{name: ("Wh", f"{doc} (integral of {col})", _integral_Wh(col)) for name, col, doc in ENERGY_SPLIT},
     "estimator_slip_rmse_pp": ("pp", "RMS of estimator.slip_hat - vehicle.slip (percentage points; "
                                "t >= ESTIMATOR_RMSE_T_SKIP and vehicle.v >= ESTIMATOR_RMSE_V_MIN)",
                                _estimator("estimator_slip_rmse_pp")),
