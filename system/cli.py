@@ -288,6 +288,7 @@ def _experiment_overrides(args) -> dict[str, Any]:
             "algorithm": getattr(args, "algorithm", None),
             "output_sampling": getattr(args, "output_sampling", None),
             "tolerance": getattr(args, "tolerance", None),
+            "extrapolation": getattr(args, "extrapolation", None),
             "iterate_loops": True if getattr(args, "iterate_loops", False) else None}
 
 
@@ -484,7 +485,9 @@ def _run_system(system, args, out: Path | None, progress: bool, record=None):
                          step_timeout=getattr(args, "step_timeout", None),
                          realtime=getattr(args, "realtime", None),
                          # the rows go to the CSV; in memory only what the summary reads
-                         memory_columns=sorted(summary_columns()))
+                         memory_columns=sorted(summary_columns()),
+                         # (until make_master passes the experiment's extrapolation itself)
+                         master_options={"extrapolation": experiment.extrapolation})
     return make_master(system, experiment, options)
 
 
@@ -741,6 +744,10 @@ def build_parser() -> argparse.ArgumentParser:
                        dest="output_sampling",
                        help="when outputs are read: consistent with the inputs just set (default), or "
                             "right after doStep (libcosim's and ecos' semantics)")
+        r.add_argument("--extrapolation", choices=["none", "linear", "quadratic"], default=None,
+                       help="extrapolate the coupling signals from past communication points (FMUs that "
+                            "declare canInterpolateInputs get input derivatives); default: the system's "
+                            "own (none: zero-order hold)")
         r.add_argument("--estimator-mismatch", action="store_true", dest="estimator_mismatch",
                        help="keep the estimator's copies of plant parameters as they are when --set or "
                             "--replace changes the plant (a deliberate model mismatch); by default they follow")

@@ -113,3 +113,23 @@ def test_a_forced_step_widened_to_the_remainder_ends_the_run(test_fmus, tmp_path
     # 0.3 + 0.3 forced at h_min, then the remaining 0.4 (> h_min, < h_max) forced too
     assert [round(h, 12) for _, h, _ in out["history"]] == [0.3, 0.3, 0.4]
     assert out["forced"] == 3
+
+
+def test_extrapolation_estimate_takes_one_dostep_per_step(test_fmus):
+    """estimate="extrapolation": the error is the difference between the coupling outputs at t+H
+    and the values the inputs were held at over the step (zero-order hold), so each attempt is
+    one doStep per FMU instead of step doubling's three."""
+    s = oscillator_system(test_fmus, stop=10.0)
+    res = run_adaptive(s, tolerance=0.01, h_min=1e-4, h_max=0.5, h0=0.01, record=REC, estimate="extrapolation")
+    assert res.status == "completed" and res.adaptive["forced"] == 0
+    assert max(e for _, _, e in res.adaptive["history"]) <= 1.0
+    attempts = res.steps + res.adaptive["rejected"] + res.adaptive["discards"]
+    assert res.dosteps == {"m1": attempts, "m2": attempts}
+    err = _err(res)
+    # the held values change by at most 1 % (+ 0.01 absolute) per step: a global error of 0.0144 m
+    # here, below the fixed 20 ms step's (0.0254 m with 500 doSteps per FMU; this run: ~800)
+    assert err <= 0.02, err
+    fixed = simulate(s, step=0.02, record=REC)
+    assert _err(fixed) > err
+    with pytest.raises(UsageError, match="estimate"):
+        AdaptiveMaster(s, tolerance=0.01, h_min=1e-4, h_max=0.5, estimate="halving")

@@ -18,4 +18,4 @@ def test_bench_quick_json_keys(tmp_path):
     assert {"cpu", "cores", "python", "versions"} <= set(data["machine"])
     assert set(data["targets"]) == {"master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor",
                                     "sweep_speedup_2_workers", "startup_s", "estimator_step_us",
-                                    "gs_logic_ratio", "libcosim_whole_process_ratio"}
+                                    "gs_logic_ratio", "jacobi_logic_ratio", "libcosim_whole_process_ratio"}

@@ -23,8 +23,15 @@ grow)`` with ``order = 1``, kept in ``[h_min, h_max]``.  A ``doStep`` that retur
 with ``H * discard_shrink``; a Discard at ``h_min`` fails the run.  An error above the
 tolerance at ``h_min`` is accepted (counted in ``result.adaptive["forced"]``, warned).
 
+With ``estimate="extrapolation"`` the error costs no extra step: each attempt is one step of
+every FMU from the inputs held at their values at ``t``, and the error is that of the hold, the
+coupling outputs at ``t+H`` against the values the inputs were held at,
+``err = max_i |y_i(t+H) - y_i(t)| / (atol + rtol |y_i(t)|)``; it is O(H), so the controller's
+exponent is 1.  (One doStep per FMU and attempt instead of three; the state is still saved for
+a rejection.)
+
 Communication points are accumulated (``t += H``); the last step ends exactly at the
-stop time.  Multi-rate stepping and Gauss-Seidel are not combined with it.
+stop time.  Multi-rate stepping, Gauss-Seidel and input extrapolation are not combined with it.
 """
 from __future__ import annotations
 
@@ -38,7 +45,10 @@ from .algorithms import SteppingAlgorithm
 from .master import Master
 from .results import RunResult
 
-__all__ = ["AdaptiveMaster", "AdaptiveStep", "run_adaptive"]
+__all__ = ["AdaptiveMaster", "AdaptiveStep", "run_adaptive", "ESTIMATES"]
+
+#: the error estimates of :class:`AdaptiveMaster`
+ESTIMATES = ("doubling", "extrapolation")
 
 
 
@@ -61,16 +71,25 @@ class AdaptiveMaster(Master):
     variables : list of str, optional
         The ``component.variable`` outputs the error is measured on (default: every
         connected output).
+    estimate : "doubling" or "extrapolation"
+        The error estimate: step doubling (3 doSteps per FMU and accepted step), or the
+        difference between the coupling outputs predicted for ``t+H`` by the extrapolation the
+        step's inputs are held at (zero-order hold: the values at ``t``) and the actual ones
+        (1 doStep per FMU; error ~ H, so the controller's exponent is 1).
     """
 
     def __init__(self, system: System, *, tolerance: float, h_min: float, h_max: float, h0: float | None = None,
                  rtol: float | None = None, atol: float | None = None, safety: float = 0.9,
                  grow: float = 2.0, shrink: float = 0.2, discard_shrink: float = 0.5, order: int = 1,
                  variables: Sequence[str] | None = None, stop_time: float | None = None,
-                 start_time: float | None = None, loop_tolerance: float = 1e-10, **kwargs: Any):
+                 start_time: float | None = None, loop_tolerance: float = 1e-10, estimate: str = "doubling",
+                 **kwargs: Any):
         for name in ("step", "algorithm", "rates"):
             if name in kwargs:
                 raise UsageError(f"the adaptive master chooses its own step: {name!r} is not an option")
+        if kwargs.get("extrapolation") not in (None, "none"):
+            raise UsageError("the adaptive master does not extrapolate the coupling signals")
+        kwargs["extrapolation"] = "none"
         start = float(start_time if start_time is not None else system.experiment.start_time)
         stop = float(stop_time if stop_time is not None else system.experiment.stop_time)
         slow = [n for n, c in system.components.items() if c.rate != 1]
@@ -100,7 +119,12 @@ class AdaptiveMaster(Master):
         self.h_min, self.h_max, self.h0 = float(h_min), float(h_max), float(h0)
         self.safety, self.grow, self.shrink = float(safety), float(grow), float(shrink)
         self.discard_shrink = float(discard_shrink)
-        self.exponent = 1.0 / (int(order) + 1)
+        if estimate not in ESTIMATES:
+            raise UsageError(f"estimate must be one of {', '.join(ESTIMATES)}, got {estimate!r}")
+        self.estimate = estimate
+        # step doubling: local error O(H^(order+1)); the extrapolation estimate of a zero-order
+        # hold: |y(t+H) - y(t)| = O(H)
+        self.exponent = 1.0 / (int(order) + 1) if estimate == "doubling" else 1.0
         self.error_variables = list(variables) if variables is not None else None
         #: accepted steps: (t_start, h, err); rejected attempts: (t_start, h, err or "discard")
         self.history: list[tuple[float, float, float]] = []
@@ -170,6 +194,24 @@ class AdaptiveMaster(Master):
         return err
 
     def _attempt(self, t: float, h: float, states) -> float | None:
+        """Error of the step (t, h) by the chosen estimate; None on Discard.  On return the FMUs
+        are at ``t+h`` or, on Discard, back at ``t``."""
+        if self.estimate == "extrapolation":
+            return self._attempt_extrapolated(t, h, states)
+        return self._attempt_doubling(t, h, states)
+
+    def _attempt_extrapolated(self, t: float, h: float, states) -> float | None:
+        """One step with the inputs held at their values at ``t``; the error is that of the
+        hold: the coupling outputs at ``t+h`` against their values at ``t`` (what the inputs
+        were held at)."""
+        published, inputs_now = dict(self.published), dict(self.inputs_now)
+        held = {k: self.published[k] for k in self.err_keys}
+        if not self._step_all(t, h):
+            self._restore(states, published, inputs_now, t)
+            return None
+        return self._error(held, {k: self.published[k] for k in self.err_keys})
+
+    def _attempt_doubling(self, t: float, h: float, states) -> float | None:
         """Error of the step (t, h) by step doubling; None on Discard.  On return the FMUs
         are at ``t+h`` (two half steps) or, on Discard, back at ``t``."""
         published, inputs_now = dict(self.published), dict(self.inputs_now)

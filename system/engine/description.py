@@ -16,7 +16,8 @@ from typing import Any, Iterator
 
 from .errors import SystemDescriptionError, UsageError
 
-__all__ = ["Component", "Connection", "Experiment", "System", "split_name", "ALGORITHMS", "OUTPUT_SAMPLINGS"]
+__all__ = ["Component", "Connection", "Experiment", "System", "split_name", "ALGORITHMS", "OUTPUT_SAMPLINGS",
+           "EXTRAPOLATIONS"]
 
 #: the most communication steps one run may take (a step that makes more is a typo)
 MAX_STEPS = 1e12
@@ -25,6 +26,9 @@ ALGORITHMS = ("jacobi", "gauss-seidel", "adaptive")
 #: when outputs are read: consistent with the inputs just set (feedthrough order), or right
 #: after doStep, before the new inputs are set (libcosim's and ecos' fixed-step semantics)
 OUTPUT_SAMPLINGS = ("consistent", "after-step")
+#: input extrapolation of the coupling signals (docs/master.md, "Higher-order coupling"): none is
+#: the zero-order hold
+EXTRAPOLATIONS = ("none", "linear", "quadratic")
 
 
 def split_name(text: str, what: str = "name") -> tuple[str, str]:
@@ -96,6 +100,8 @@ class Experiment:
     iterate_loops: bool = False
     #: the adaptive algorithm's error tolerance (rtol = atol)
     tolerance: float | None = None
+    #: input extrapolation of the coupling signals from past communication points (EXTRAPOLATIONS)
+    extrapolation: str = "none"
 
     def replace(self, **changes: Any) -> "Experiment":
         """A copy with ``changes`` (None values are ignored: "not given")."""
@@ -122,6 +128,12 @@ class Experiment:
                              f"{', '.join(OUTPUT_SAMPLINGS)}")
         if self.tolerance is not None and not (math.isfinite(self.tolerance) and self.tolerance > 0):
             raise UsageError(f"{where}: tolerance must be > 0, got {self.tolerance!r}")
+        if self.extrapolation not in EXTRAPOLATIONS:
+            raise UsageError(f"{where}: extrapolation {self.extrapolation!r}; choose one of "
+                             f"{', '.join(EXTRAPOLATIONS)}")
+        if self.extrapolation != "none" and self.algorithm == "adaptive":
+            raise UsageError(f"{where}: the adaptive algorithm does not extrapolate the coupling signals "
+                             f"(extrapolation {self.extrapolation!r})")
         return self
 
 

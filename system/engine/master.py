@@ -33,7 +33,7 @@ from .checks import check_system, convert_value
 from .description import MAX_STEPS, System, split_name
 from .errors import ParameterValueError, SimulationError, SystemDescriptionError, UsageError
 from .fmu import STATUS_NAMES, Instance, load_system_fmus
-from .exchange import AfterStepOp, ComponentPorts, PortOp
+from .exchange import ComponentPorts, PortOp
 from .graph import gauss_seidel_order, port_graph, topo_sccs
 from .results import CsvObserver, MemoryObserver, RunResult
 
@@ -171,7 +171,7 @@ class Master:
                  check_finite: bool = True, fmi_log: Sequence[str] | None = None,
                  isolate: Sequence[str] | str | None = None, step_timeout: float | None = None,
                  realtime: float | None = None, memory_columns: Sequence[str] | None = None,
-                 output_sampling: str = "consistent"):
+                 output_sampling: str = "consistent", extrapolation: str | None = None):
         self.system = system
         self.h = float(step if step is not None else (system.experiment.step if system.experiment.step else 0.0))
         self.start = float(start_time if start_time is not None else system.experiment.start_time)
@@ -239,6 +239,17 @@ class Master:
         if output_sampling not in ("consistent", "after-step"):
             raise UsageError(f"output_sampling must be 'consistent' or 'after-step', got {output_sampling!r}")
         self.output_sampling = output_sampling
+        from .algorithms import EXTRAPOLATIONS
+        if extrapolation is None:
+            extrapolation = getattr(system.experiment, "extrapolation", "none")
+        if extrapolation not in EXTRAPOLATIONS:
+            raise UsageError(f"extrapolation must be one of {', '.join(EXTRAPOLATIONS)}, got {extrapolation!r}")
+        #: input extrapolation of the coupling signals (docs/master.md, "Higher-order coupling")
+        self.extrapolation = extrapolation
+        self.extrapolation_order = EXTRAPOLATIONS[extrapolation]
+        if self.extrapolation_order and any(m != 1 for m in self.rates.values()):
+            raise UsageError(f"extrapolation {extrapolation!r} is implemented with every component at the "
+                             f"base step only (no multi-rate)")
         self._interrupt = False
         self.instances: dict[str, Instance] = {}
         #: batched exchange plans per set of due components (:meth:`exchange_plan`); None
@@ -246,8 +257,10 @@ class Master:
         self._plans: dict[frozenset, Any] | None = None
         #: batched after-step ports (:meth:`component_ports`); False: not built yet
         self._ports_after_step: Any = False
-        #: the lean after-step loop's flat list of the last outputs (:class:`~.algorithms.AfterStepJacobi`)
-        self._flat: list[float] | None = None
+        #: a lean loop's flat lists (layout, outputs, inputs): :meth:`attach_flat`
+        self._flat: tuple[Any, list[float], list[float]] | None = None
+        #: the recorded row's gather from the flat outputs: (keys, gather or None, outputs list)
+        self._row_getter: tuple[Any, Any, Any] | None = None
         self.result = RunResult(start_time=self.start, end_time=self.start)
 
     def interrupt(self) -> None:
@@ -644,17 +657,19 @@ class Master:
 
     def stepping(self):
         """The time-stepping scheme of this run (:mod:`.algorithms`), one interface for all:
-        after-step Jacobi (the lean loop) for plain Jacobi with outputs sampled after doStep and
-        every component at the macro step, else Jacobi (multi-rate, loops) or Gauss-Seidel.
+        the lean loop of the algorithm and output sampling (:func:`~.algorithms.lean_stepping`:
+        Jacobi with multi-rate, Gauss-Seidel, after-step Jacobi) where the system allows it, else
+        the general Jacobi (multi-rate, loops) or Gauss-Seidel.
         :class:`~.adaptive.AdaptiveMaster` gives its error-controlled step instead."""
-        from .algorithms import AfterStepJacobi, GaussSeidel, Jacobi
-        uniform = not self.loop_components and all(self.rates[n] == 1 for n in self.names)
-        if self.algorithm == "jacobi" and self._plain and uniform and not self.loops:
-            plan = self.after_step_plan()
-            if plan is not None:
-                return AfterStepJacobi(plan)
+        from .algorithms import GaussSeidel, Jacobi, lean_stepping
+        lean = lean_stepping(self)
+        if lean is not None:
+            return lean
+        if self.extrapolation_order:
+            raise UsageError(f"extrapolation {self.extrapolation!r} needs the batched exchange: no algebraic "
+                             f"loop and only Real inputs and outputs")
         if self.algorithm == "gauss-seidel":
-            return GaussSeidel(gauss_seidel_order(self.system), self.component_ports())
+            return GaussSeidel(gauss_seidel_order(self.system))
         return Jacobi()
 
     def communication_point(self, observers: list[Any], rec_keys: list[tuple[str, str]], t: float,
@@ -687,54 +702,21 @@ class Master:
             return True
         return False
 
-    def after_step_plan(self) -> list[AfterStepOp] | None:
-        """The plain Jacobi step (outputs sampled after doStep) as one
-        :class:`~.exchange.AfterStepOp` per component, for
-        :class:`~.algorithms.AfterStepJacobi`.  None when a port is not Real (then the batched
-        path of :meth:`exchange` is used)."""
-        ports = self.component_ports()
-        if ports is None:
-            return None
-        slot: dict[tuple[str, str], int] = {}
-        for c in self.names:
-            for key in ports[c].outputs.keys:
-                slot[key] = len(slot)
-        self._after_step_out_keys = list(slot)
-        self._after_step_in_keys = []
-        plan = []
-        for c in self.names:
-            inst = self.instances[c]
-            op_in, op_out = ports[c]
-            pin = gather = None
-            if op_in is not None:
-                pin = op_in.port
-                gather = operator.itemgetter(*[slot[self.src_of[k]] for k in op_in.keys])
-                self._after_step_in_keys.extend(op_in.keys)
-            plan.append(AfterStepOp(c, inst, inst.fmi2DoStep, inst.fmi2GetReal, inst.fmi2SetReal,
-                                    op_out.port, pin, gather))
-        self._after_step_plan_cache = plan
-        self._flat = None
-        return plan
+    def attach_flat(self, layout: Any, outs: list[float], ins: list[float]) -> None:
+        """A lean loop's flat lists (:mod:`.algorithms`): the values of every output and every
+        connected input, in ``layout``'s slots.  From now on recording and the stop condition
+        read them (:meth:`record`, :meth:`_value`); :meth:`sync_flat` copies them into
+        ``published`` and ``inputs_now`` (at the end of the run)."""
+        self._flat = (layout, outs, ins)
+        self._row_getter = None
 
-    def after_step_outputs(self, flat: list[float], sync: bool) -> None:
-        """Keep the lean after-step loop's outputs of the step just taken (``flat``, in
-        :meth:`after_step_plan`'s order); with ``sync`` bring ``published``/``inputs_now`` up to date."""
-        self._flat = flat
-        if sync:
-            self.sync_after_step()
-
-    def sync_after_step(self) -> None:
-        """``published`` and ``inputs_now`` from the last step of :class:`~.algorithms.AfterStepJacobi`."""
-        flat = self._flat
-        if flat is None:
+    def sync_flat(self) -> None:
+        """``published`` and ``inputs_now`` from the lean loop's flat lists (see :meth:`attach_flat`)."""
+        if self._flat is None:
             return
-        self.published.update(zip(self._after_step_out_keys, flat))
-        vals: list[float] = []
-        for op in self._after_step_plan_cache:
-            pin = op.in_port
-            if pin is not None:
-                vals += pin.values[:pin.n]
-        self.inputs_now.update(zip(self._after_step_in_keys, vals))
+        layout, outs, ins = self._flat
+        self.published.update(zip(layout.out_keys, outs))
+        self.inputs_now.update(zip(layout.in_keys, ins))
 
     def step_status(self, c: str, inst: Instance, st: int, t: float, h: float) -> None:
         """A non-OK fmi2DoStep status of the lean loop (the raw call), as :meth:`do_step` sees it
@@ -786,6 +768,15 @@ class Master:
                 self.published[key] = val
 
     def _value(self, key: tuple[str, str]) -> Any:
+        flat = self._flat
+        if flat is not None:   # a lean loop's flat lists are the current values
+            layout, outs, ins = flat
+            i = layout.out_slot.get(key)
+            if i is not None:
+                return outs[i]
+            i = layout.in_slot.get(key)
+            if i is not None:
+                return ins[i]
         if key in self.published:
             return self.published[key]
         if key in self.inputs_now:
@@ -798,9 +789,31 @@ class Master:
     def record(self, observers, t: float, keys) -> None:
         if not observers:
             return
-        row = [self._value(k) for k in keys]
+        row = self._flat_row(keys)
+        if row is None:
+            row = [self._value(k) for k in keys]
         for o in observers:
             o.write(t, row)
+
+    def _flat_row(self, keys) -> Sequence[Any] | None:
+        """The recorded row straight from a lean loop's outputs list (one C-level gather) when
+        every recorded variable is an output; None otherwise."""
+        flat = self._flat
+        if flat is None:
+            return None
+        getter = self._row_getter
+        if getter is None or getter[0] is not keys:
+            layout, outs, _ = flat
+            slots = [layout.out_slot.get(k) for k in keys]
+            gather = None
+            if keys and None not in slots:
+                gather = operator.itemgetter(*slots)
+                if len(slots) == 1:
+                    one = gather
+                    gather = lambda values: (one(values),)   # noqa: E731
+            getter = self._row_getter = (keys, gather, outs)
+        _, gather, outs = getter
+        return gather(outs) if gather is not None else None
 
     def _free(self) -> None:
         """fmi2Terminate when possible, then fmi2FreeInstance; never unload the library."""

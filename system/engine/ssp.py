@@ -24,7 +24,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from .description import ALGORITHMS, OUTPUT_SAMPLINGS, Component, Connection, System
+from .description import ALGORITHMS, EXTRAPOLATIONS, OUTPUT_SAMPLINGS, Component, Connection, System
 from .errors import FMUFileError, SystemDescriptionError
 
 __all__ = ["read_ssp", "export_ssp", "SSD_NAME", "NS"]
@@ -341,6 +341,7 @@ _EXPERIMENT_ATTRIBUTES = {
     "algorithm": ("algorithm", _annotation_choice(ALGORITHMS), " or ".join(ALGORITHMS)),
     "outputSampling": ("output_sampling", _annotation_choice(OUTPUT_SAMPLINGS), " or ".join(OUTPUT_SAMPLINGS)),
     "tolerance": ("tolerance", _annotation_number, "a finite number"),
+    "extrapolation": ("extrapolation", _annotation_choice(EXTRAPOLATIONS), " or ".join(EXTRAPOLATIONS)),
 }
 
 
@@ -575,6 +576,8 @@ def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
     exp.set("iterateLoops", "true" if ex.iterate_loops else "false")
     if ex.tolerance is not None:
         exp.set("tolerance", repr(float(ex.tolerance)))
+    if ex.extrapolation != "none":   # written only when on: the default files stay as they were
+        exp.set("extrapolation", ex.extrapolation)
     ssd_bytes = etree.tostring(top, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     # validate what we write
     xsd = _schema("SystemStructureDescription.xsd")

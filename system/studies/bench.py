@@ -9,8 +9,11 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   tight loop, same FMU instances, same step).  Target <= 1.25.
   ``*_consistent_jacobi`` and ``*_gauss_seidel``: the same for the default (consistent)
   output sampling, whose step also re-reads the direct-feedthrough outputs after their inputs
-  change; ``master_logic_ratio*``: a loop divided by the *same-calls floor*, the FMI call
-  sequence it makes in one step recorded and replayed raw: the cost of the master's own logic.
+  change; ``master_logic_ratio*``: a loop divided by the *same-calls floor*, the FMI calls it
+  made, recorded step by step with the values set and replayed raw on freshly initialized FMUs
+  (same trajectory, same work inside the FMUs): the cost of the master's own logic.
+  ``gs_logic_ratio`` and ``jacobi_logic_ratio`` are those of Gauss-Seidel and consistent Jacobi
+  (target <= 1.10 each).
 * ``libcosim_speed_ratio``: libcosim's stepping time on the same .ssp and step divided by
   ours (best of 3 alternated runs each).  libcosim runs in a child process (it unloads FMUs); both are timed around the
   stepping only (libcosim: ``execution.step(n)`` in the child; ours: :meth:`Master.stepping`'s run).
@@ -56,10 +59,11 @@ __all__ = ["run_bench", "machine_info", "KEYS"]
 
 KEYS = ("master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor", "cosim_vs_monolithic_ratio",
         "estimator_step_us", "sweep_speedup_2_workers", "isolated_call_us", "startup_s", "gs_logic_ratio",
-        "libcosim_whole_process_ratio")
+        "jacobi_logic_ratio", "libcosim_whole_process_ratio")
 #: the targets of the issue "Speed" (docs/performance.md); adaptive_wall_ratio is not measured yet
 TARGETS = {"realtime_factor": (">=", 25.0), "startup_s": ("<=", 0.6), "estimator_step_us": ("<=", 150.0),
-           "gs_logic_ratio": ("<=", 1.10), "libcosim_whole_process_ratio": (">=", 2.0),
+           "gs_logic_ratio": ("<=", 1.10), "jacobi_logic_ratio": ("<=", 1.10),
+           "libcosim_whole_process_ratio": (">=", 2.0),
            "sweep_speedup_2_workers": (">=", 1.8), "master_overhead_ratio": ("<=", 1.25),
            "libcosim_speed_ratio": (">=", 1.5)}
 
@@ -148,73 +152,121 @@ class _BareMaster(Master):
         return _BareFloor()
 
 
-class _SameCallsFloor(SteppingAlgorithm):
-    """The FMI calls the master's stepping makes in one step, recorded (three steps of
-    ``inner``) and replayed raw: the step's fmi2SetReal/fmi2DoStep/fmi2GetReal sequence (with
-    the re-reads of the direct-feedthrough outputs after their inputs change, which the minimal
-    floor of :class:`_BareFloor` skips), same ports, no master logic.  Our loop / this = the
-    master's own logic."""
+class _Recorded(SteppingAlgorithm):
+    """``inner`` run to the end with every FMI call recorded, step by step, with the values set:
+    :attr:`steps` ``[k]`` is step ``k``'s list of ``(component, kind, value references, values)``
+    (kind "set", "get" or "step"; values: the set ones, None otherwise)."""
 
-    def __init__(self, inner: SteppingAlgorithm):
-        self.inner = inner
+    def __init__(self, inner: SteppingAlgorithm, calls: list[Any], raw: dict[str, tuple]):
+        self.inner, self.calls, self.raw = inner, calls, raw
+        self.steps: list[list[Any]] = []
 
     def run(self, m, observers, rec_keys):
-        calls: list[Any] = []
-        saved = {}
-        for inst in m.instances.values():
-            saved[inst.name] = (inst.set_port, inst.get_port, inst.do_step)
-
-            def sp(port, time=None, inst=inst, f=inst.set_port):
-                calls.append((inst.fmi2SetReal, inst.component, port.vrs, port.n, port.values))
-                return f(port, time)
-
-            def gp(port, time=None, inst=inst, f=inst.get_port):
-                calls.append((inst.fmi2GetReal, inst.component, port.vrs, port.n, port.values))
-                return f(port, time)
-
-            def ds(t, h, inst=inst, f=inst.do_step):
-                calls.append((inst.fmi2DoStep, inst.component, None, None, None))
-                return f(t, h)
-            inst.set_port, inst.get_port, inst.do_step = sp, gp, ds
         marks: list[int] = []
         record = m.record
-        m.record = lambda obs, t, keys: (marks.append(len(calls)), record(obs, t, keys))
-        n_steps = m.n_steps
-        m.n_steps = 3   # the loop's own iterations 0, 1, 2; iteration 1 is the steady pattern
+        m.record = lambda obs, t, keys: (marks.append(len(self.calls)), record(obs, t, keys))
         try:
             self.inner.run(m, observers, rec_keys)
         finally:
-            m.n_steps = n_steps
             m.record = record
             for inst in m.instances.values():
-                inst.set_port, inst.get_port, inst.do_step = saved[inst.name]
-        step_calls = calls[marks[1]:marks[2]]
+                inst.fmi2SetReal, inst.fmi2GetReal, inst.fmi2DoStep = self.raw[inst.name]
+        self.steps = [self.calls[a:b] for a, b in zip(marks, marks[1:])]
+
+
+class _RecordingMaster(Master):
+    """Our master with every FMI call of its stepping recorded at the raw FMI functions (each
+    instance's ``fmi2SetReal``/``fmi2GetReal``/``fmi2DoStep``, wrapped before the loop is built,
+    so the lean loops, which call them directly, are recorded too)."""
+
+    def stepping(self):
+        calls: list[Any] = []
+        raw = {}
+        for inst in self.instances.values():
+            setr, getr, dostep = raw[inst.name] = (inst.fmi2SetReal, inst.fmi2GetReal, inst.fmi2DoStep)
+
+            def sp(comp, vrs, n, vals, f=setr, c=inst.name):
+                calls.append((c, "set", tuple(vrs[:n]), tuple(vals[:n])))
+                return f(comp, vrs, n, vals)
+
+            def gp(comp, vrs, n, vals, f=getr, c=inst.name):
+                calls.append((c, "get", tuple(vrs[:n]), None))
+                return f(comp, vrs, n, vals)
+
+            def ds(comp, t, h, no_set_prior, f=dostep, c=inst.name):
+                calls.append((c, "step", None, None))
+                return f(comp, t, h, no_set_prior)
+            inst.fmi2SetReal, inst.fmi2GetReal, inst.fmi2DoStep = sp, gp, ds
+        self.recorded = _Recorded(super().stepping(), calls, raw)
+        return self.recorded
+
+
+class _SameCallsFloor(SteppingAlgorithm):
+    """The same-calls floor: the FMI calls our loop made, step by step (:class:`_Recorded`),
+    replayed raw on freshly initialized FMUs with the values our loop set (copied into
+    preallocated buffers), so the FMUs follow our loop's trajectory and do the same work; no
+    master logic.  Our loop / this = the cost of the master's own logic.  (Replaying one step's
+    calls with frozen inputs, as this floor did before, lets the FMUs settle and work less.)"""
+
+    def __init__(self, steps: list[list[Any]]):
+        self.steps = steps
+
+    def run(self, m, observers, rec_keys):
+        import ctypes
+        bufs: dict[tuple, tuple] = {}
+        program = []
+        for calls in self.steps:
+            ops = []
+            for c, kind, vrs, values in calls:
+                inst = m.instances[c]
+                if kind == "step":
+                    ops.append((inst.fmi2DoStep, inst.component, None, 0, None, None))
+                    continue
+                key = (c, kind, vrs)
+                if key not in bufs:
+                    bufs[key] = ((ctypes.c_uint * len(vrs))(*vrs), (ctypes.c_double * len(vrs))())
+                vr_arr, val_arr = bufs[key]
+                fn = inst.fmi2SetReal if kind == "set" else inst.fmi2GetReal
+                ops.append((fn, inst.component, vr_arr, len(vrs), val_arr, values))
+            program.append(ops)
         h, start = m.h, m.start
         t0 = time.perf_counter()
-        for k in range(3, n_steps):
+        for k, ops in enumerate(program):
             t = start + k * h
-            for fn, comp, vrs, nv, vals in step_calls:
+            for fn, comp, vrs, nv, vals, values in ops:
                 if vrs is None:
                     fn(comp, t, h, 1)
-                else:
-                    fn(comp, vrs, nv, vals)
+                    continue
+                if values is not None:
+                    vals[:nv] = values
+                fn(comp, vrs, nv, vals)
         m.loop_time = time.perf_counter() - t0
-        m.steps_timed = n_steps - 3
-        m.calls_per_step = len(step_calls)
-        m.result.status, m.result.steps = "completed", n_steps
+        m.steps_timed = len(program)
+        m.calls_per_step = len(program[1]) if len(program) > 1 else len(program[0])
+        m.result.status, m.result.steps = "completed", len(program)
 
 
 class _SameCallsFloorMaster(Master):
-    """Our master whose stepping is recorded and replayed raw (:class:`_SameCallsFloor`)."""
+    """A master initialized like ours whose stepping is the replay of ``steps``
+    (:class:`_SameCallsFloor`)."""
     loop_time = 0.0
 
-    def after_step_plan(self):
-        # record through the Instance methods: the batched after-step exchange makes the same
-        # calls in the same order as the lean loop, which calls the C functions directly
-        return None
+    def __init__(self, system, steps, **kw):
+        super().__init__(system, **kw)
+        self.steps = steps
 
     def stepping(self):
-        return _SameCallsFloor(super().stepping())
+        return _SameCallsFloor(self.steps)
+
+
+def _same_calls_floor(system, **kw) -> tuple[float, int]:
+    """Per-step time of the same-calls floor of our loop on ``system`` (``kw``: the Master's),
+    and the number of FMI calls per step."""
+    rec = _RecordingMaster(system, **kw)
+    rec.run()
+    f = _SameCallsFloorMaster(system, rec.recorded.steps, **kw)
+    f.run()
+    return f.loop_time / f.steps_timed, f.calls_per_step
 
 
 class _UnbatchedMaster(_TimedMaster):
@@ -255,10 +307,8 @@ def bench_overhead(system, step: float, n: int, repeats: int) -> dict[str, Any]:
             b = _BareMaster(system, **kw)
             b.run()
             bare.append(b.loop_time / n)
-            f = _SameCallsFloorMaster(system, **kw)
-            f.run()
-            same.append(f.loop_time / f.steps_timed)
-            calls = f.calls_per_step
+            same_s, calls = _same_calls_floor(system, **kw)
+            same.append(same_s)
             if suffix == "_consistent_jacobi":
                 u = _UnbatchedMaster(system, **kw)
                 u.run()
@@ -615,6 +665,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     log("sweep ...")
     out.update(bench_sweep(4 if quick else 16, 0.1 if quick else 10.0))
     out["gs_logic_ratio"] = out.get("master_logic_ratio_gauss_seidel")
+    out["jacobi_logic_ratio"] = out.get("master_logic_ratio_consistent_jacobi")
     out["targets"] = {k: {"target": f"{op} {v:g}", "met": None if out.get(k) is None else
                           (out[k] <= v if op == "<=" else out[k] >= v)} for k, (op, v) in TARGETS.items()}
     return out
