@@ -18,6 +18,7 @@ raw FMI functions, which is several times faster than fmpy's convenience wrapper
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import math
 import os
@@ -289,7 +290,12 @@ class RealPort:
 
 
 class Instance:
-    """One FMU instance (fmpy ``FMU2Slave`` underneath) with captured log messages."""
+    """One FMU instance (fmpy ``FMU2Slave`` underneath) with captured log messages.
+
+    :meth:`acquire` gives an idle instance of the same FMU and name back (after ``fmi2Reset``)
+    when an earlier run released one (:meth:`release`), so repeated runs in one process do not
+    instantiate again (see :class:`_Pool`); ``Instance(...)`` always instantiates.
+    """
 
     def __init__(self, fmu: FMUFile, name: str, *, log_size: int = 50,
                  fmi_log: Sequence[str] | None = None):
@@ -301,6 +307,8 @@ class Instance:
         self.name = name
         self.log: deque[str] = deque(maxlen=log_size)
         self._freed = False
+        #: set by :meth:`acquire`: the pool this instance goes back to on :meth:`release`
+        self._pool_key: tuple | None = None
         self.component = None
         #: worst status the FMU logged since the last reset (see :meth:`do_step`)
         self.worst_logged = 0
@@ -341,12 +349,8 @@ class Instance:
             raise FMUInstantiationError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}"
                                + (f"; {why}" if why else "") + "".join(f"; {m}" for m in self.log)) from None
         self.component = self.slave.component
-        if categories:
-            # only categories the FMU declares (FMI 2.0, fmi2SetDebugLogging): a standard FMU
-            # answers any other with fmi2Error and refuses every later call
-            self._call("fmi2SetDebugLogging", self.slave.setDebugLogging, True, categories)
-        elif logging_on:  # every category: nCategories = 0
-            self._call("fmi2SetDebugLogging", self.slave.setDebugLogging, True, [])
+        self._log_categories = categories, logging_on
+        self._apply_logging()
         f = self.slave._functions
         self.fmi2DoStep = f["fmi2DoStep"]
         self.fmi2GetReal = f["fmi2GetReal"]
@@ -355,6 +359,26 @@ class Instance:
         self.fmi2SetInteger = f["fmi2SetInteger"]
         self.fmi2GetBoolean = f["fmi2GetBoolean"]
         self.fmi2SetBoolean = f["fmi2SetBoolean"]
+
+    def _apply_logging(self) -> None:
+        categories, logging_on = self._log_categories
+        if categories:
+            # only categories the FMU declares (FMI 2.0, fmi2SetDebugLogging): a standard FMU
+            # answers any other with fmi2Error and refuses every later call
+            self._call("fmi2SetDebugLogging", self.slave.setDebugLogging, True, categories)
+        elif logging_on:  # every category: nCategories = 0
+            self._call("fmi2SetDebugLogging", self.slave.setDebugLogging, True, [])
+
+    @classmethod
+    def acquire(cls, fmu: FMUFile, name: str, *, fmi_log: Sequence[str] | None = None) -> "Instance":
+        """An idle instance of ``fmu`` named ``name`` that a finished run released (already
+        reset), or a new one.  ``HEACTV_REUSE_INSTANCES=0`` switches reuse off."""
+        key = _Pool.key(fmu, name, fmi_log)
+        inst = _POOL.take(key)
+        if inst is None:
+            inst = cls(fmu, name, fmi_log=fmi_log)
+            inst._pool_key = key
+        return inst
 
     # -- helpers ------------------------------------------------------------------------
     def var(self, name: str) -> Variable:
@@ -399,6 +423,31 @@ class Instance:
 
     def terminate(self):
         self._call("fmi2Terminate", self.slave.terminate)
+
+    def release(self) -> None:
+        """Give the instance back after a run that ended in good order (terminated): with
+        ``fmi2Reset`` it is as after ``fmi2Instantiate``, and :meth:`acquire` hands it to the
+        next run of the same FMU and name.  Freed instead when the reset fails, when it was not
+        made by :meth:`acquire`, or when reuse is off."""
+        key = self._pool_key
+        if key is None or self._freed or self.component is None or not _Pool.enabled():
+            self.free()
+            return
+        try:
+            st = self.slave.fmi2Reset(self.component)
+        except Exception:
+            st = 3
+        if st > 1:
+            self.free()
+            return
+        self.log.clear()
+        self.worst_logged = 0
+        try:
+            self._apply_logging()  # the logging state after a reset is not specified by FMI 2.0
+        except SimulationError:
+            self.free()
+            return
+        _POOL.put(key, self)
 
     def free(self) -> None:
         """fmi2FreeInstance only; the shared library stays loaded (see module doc)."""
@@ -495,6 +544,68 @@ class Instance:
             return self.slave.deSerializeFMUstate(bytes(data))
         except FMICallException as exc:
             self.check_status("fmi2DeSerializeFMUstate", exc.status)
+
+
+class _Pool:
+    """Idle instances by (FMU, instance name, logging), for :meth:`Instance.acquire`.
+
+    Why: every ``fmi2Instantiate`` of a pythonfmu FMU executes the FMU's Python module again,
+    and pythonfmu keeps a reference to each class it made (about 8 KiB an instance that
+    ``fmi2FreeInstance`` does not give back), so repeated runs in one process grew by about
+    0.07 MiB a run.  A reset instance costs nothing to keep.  At most :attr:`per_key` idle
+    instances of one key and :attr:`total` in all; the oldest are freed beyond that, and all
+    at the interpreter's exit.
+    """
+    per_key = 4
+    total = 64
+
+    def __init__(self):
+        self._idle: dict[tuple, list[Instance]] = {}
+        self._order: list[tuple] = []  # keys in release order, oldest first
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def enabled() -> bool:
+        return os.environ.get("HEACTV_REUSE_INSTANCES", "1").strip().lower() not in ("0", "false", "no", "off")
+
+    @staticmethod
+    def key(fmu: FMUFile, name: str, fmi_log: Sequence[str] | None) -> tuple:
+        return (id(fmu), name, None if fmi_log is None else tuple(fmi_log))
+
+    def take(self, key: tuple) -> Instance | None:
+        if not self.enabled():
+            return None
+        with self._lock:
+            idle = self._idle.get(key)
+            if not idle:
+                return None
+            inst = idle.pop()
+            self._order.remove(key)
+            return inst
+
+    def put(self, key: tuple, inst: Instance) -> None:
+        evicted = []
+        with self._lock:
+            self._idle.setdefault(key, []).append(inst)
+            self._order.append(key)
+            while len(self._idle[key]) > self.per_key or len(self._order) > self.total:
+                old_key = key if len(self._idle[key]) > self.per_key else self._order[0]
+                evicted.append(self._idle[old_key].pop(0))
+                self._order.remove(old_key)
+        for old in evicted:
+            old.free()
+
+    def free_all(self) -> None:
+        with self._lock:
+            idle = [i for insts in self._idle.values() for i in insts]
+            self._idle.clear()
+            self._order.clear()
+        for inst in idle:
+            inst.free()
+
+
+_POOL = _Pool()
+atexit.register(_POOL.free_all)
 
 
 def is_finite_all(values, n: int) -> bool:

@@ -604,6 +604,10 @@ class IsolatedInstance:
         self._call("set_state", state.id)
         self._t = state.time
 
+    def release(self) -> None:
+        """An isolated instance is never reused: its child process ends (:meth:`free`)."""
+        self.free()
+
     def free_state(self, state: _State) -> None:
         if self._dead is None:
             self._call("free_state", state.id)

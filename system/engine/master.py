@@ -307,7 +307,7 @@ class Master:
         if isolated:
             from .isolation import IsolatedInstance
             return IsolatedInstance(self.fmus[name], name, fmi_log=self.fmi_log, timeout=self.step_timeout)
-        return Instance(self.fmus[name], name, fmi_log=self.fmi_log)
+        return Instance.acquire(self.fmus[name], name, fmi_log=self.fmi_log)
 
     def _instantiate(self) -> None:
         for name in self.names:
@@ -803,14 +803,21 @@ class Master:
             o.write(t, row)
 
     def _free(self) -> None:
-        """fmi2Terminate when possible, then fmi2FreeInstance; never unload the library."""
+        """fmi2Terminate when possible, then fmi2Reset into the instance pool (fmi2FreeInstance
+        after a failure); never unload the library."""
         for name, inst in self.instances.items():
+            terminated = False
             try:
                 if self.result.status in ("completed", "stopped", "interrupted"):
                     inst.terminate()
+                    terminated = True
             except Exception:
                 pass
-            inst.free()
+            # a terminated instance is reset for the next run of this FMU (Instance.release)
+            if terminated:
+                inst.release()
+            else:
+                inst.free()
         self.instances = {}
 
 

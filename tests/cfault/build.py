@@ -39,7 +39,7 @@ MODEL_DESCRIPTION = f"""<?xml version="1.0" encoding="UTF-8"?>
     </ScalarVariable>
     <ScalarVariable name="fail_mode" valueReference="3" causality="parameter" variability="fixed"
         initial="exact"
-        description="0 never, 1 segfault, 2 _exit(0), 3 hang, 4 abort, 5 log Error and return fmi2Error">
+        description="0 never, 1 segfault, 2 _exit(0), 3 hang, 4 abort, 5 log Error and return fmi2Error, 6 fmi2Reset fails">
       <Real start="0"/>
     </ScalarVariable>
     <ScalarVariable name="x0" valueReference="4" causality="parameter" variability="fixed"

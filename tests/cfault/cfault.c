@@ -9,6 +9,7 @@
  *   0 never      1 segfault (writes through a null pointer)   2 _exit(0)
  *   3 hang (sleeps forever, ignoring nothing)                 4 abort() (SIGABRT)
  *   5 error: logs at status Error and returns fmi2Error (the process survives)
+ *   6 no reset: steps never fail, fmi2Reset returns fmi2Error (tests/test_instance_reuse.py)
  *
  * The FMU state (fmi2Get/Set/Free/Serialize/DeSerializeFMUstate) is the struct below.
  * Variables (value references): 0 u (input), 1 y (output), 2 fail_time, 3 fail_mode,
@@ -92,6 +93,10 @@ fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
 
 fmi2Status fmi2Reset(fmi2Component c) {
     Comp *m = (Comp *)c;
+    if ((int)m->s.r[VR_FAIL_MODE] == 6) {
+        log_msg(m, fmi2Error, "logStatusError", "cfault: fmi2Reset refused (fail_mode 6)");
+        return fmi2Error;
+    }
     memset(&m->s, 0, sizeof m->s);
     memcpy(m->s.r, START, sizeof START);
     return fmi2OK;
