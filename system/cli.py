@@ -897,12 +897,19 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def main(argv: Sequence[str] | None = None, *, restore_signals: bool = True) -> int:
+def main(argv: Sequence[str] | None = None, *, restore_signals: bool = True,
+         early_signals: Sequence[int] = ()) -> int:
     """Run one command; returns the exit status (see the module docstring).  SIGINT, SIGTERM and
     SIGHUP are handled from the first line on (:class:`_Signals`); the previous handlers are put
-    back at the end (``restore_signals=False``: ours stay, noting any later signal)."""
+    back at the end (``restore_signals=False``: ours stay, noting any later signal).
+    ``early_signals``: signals received before (the console script's :mod:`heactv.system.entry`
+    notes them while this module loads); the first ends the command at once."""
     _SIGNALS.install()
     try:
+        if early_signals:
+            _SIGNALS.signum = int(early_signals[0])
+            print(f"heactv: interrupted ({_signal_name(_SIGNALS.signum)})", file=sys.stderr)
+            return _SIGNALS.exit_code()
         return _main(argv)
     finally:
         if restore_signals:
@@ -960,9 +967,10 @@ def _main(argv: Sequence[str] | None) -> int:
             undo_warnings()
 
 
-def console_main() -> None:  # pragma: no cover - the process exit itself
-    """The ``heactv`` console script: :func:`main`, then everything flushed and the process ended
-    with ``os._exit`` and the run's exit code.
+def console_main(early_signals: Sequence[int] = ()) -> None:  # pragma: no cover - the process exit itself
+    """The ``heactv`` console script (through :mod:`heactv.system.entry`, which notes the signals
+    received while this module loads: ``early_signals``): :func:`main`, then everything flushed
+    and the process ended with ``os._exit`` and the run's exit code.
 
     Every file was written whole and closed by then.  ``os._exit`` skips the interpreter's
     teardown, where pythonfmu 0.7.0 FMUs that import numpy/scipy can corrupt the heap
@@ -970,7 +978,7 @@ def console_main() -> None:  # pragma: no cover - the process exit itself
     list``, exit 134 after complete results; docs/fmus.md, "Teardown").  A signal after
     :func:`main` (while cleaning up) is ignored: the outputs are complete.
     """
-    code = main(restore_signals=False)
+    code = main(restore_signals=False, early_signals=early_signals)
     from .engine import archive
     archive.cleanup()   # this process's extraction folders (the content-addressed cache stays)
     for stream in (sys.stdout, sys.stderr):

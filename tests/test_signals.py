@@ -68,6 +68,44 @@ def test_signal_during_imports(inputs, tmp_path):
         assert (d / "r.csv").read_text() == EARLIER and not (d / "s.json").exists() and not _temps(d)
 
 
+def test_signal_while_the_cli_module_loads(inputs, tmp_path):
+    """Before main() installs its handlers (while heactv.system.cli and its imports load), the
+    console script's first module (heactv.system.entry) notes the signal: one line, 128 + N, no
+    traceback, nothing written."""
+    base, _, _ = inputs
+    procs = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        d = tmp_path / sig.name
+        d.mkdir()
+        (d / "r.csv").write_text(EARLIER)
+        marker = d / "loading"
+        hook = f"""
+import sys, time
+class _Hook:
+    hit = False
+    def find_spec(self, name, path=None, target=None):
+        if _Hook.hit or name != "heactv.system.engine.console":
+            return None
+        _Hook.hit = True
+        assert "heactv.system.cli" in sys.modules and "heactv.system.entry" in sys.modules
+        open({str(marker)!r}, "w").close()
+        deadline = time.monotonic() + 60
+        while not sys.modules["heactv.system.entry"]._EARLY and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return None
+sys.meta_path.insert(0, _Hook())
+"""
+        procs[sig] = (spawn(["run", base, "--out", d / "r.csv", "--quiet"], prelude=hook), d, marker)
+    for sig, (proc, d, marker) in procs.items():
+        wait_for(marker.exists, proc, what="the CLI's import")
+        proc.send_signal(sig)
+    for sig, (proc, d, _) in procs.items():
+        code, _, lines = _finish(proc)
+        assert code == 128 + sig, (sig, code, lines)
+        assert lines == [f"heactv: interrupted ({sig.name})"], lines
+        assert (d / "r.csv").read_text() == EARLIER and not _temps(d)
+
+
 def test_signals_at_instantiation_stepping_and_writing(inputs, tmp_path):
     """Three children at once: SIGINT while an FMU is being instantiated (the run stops at its
     first communication point: one row, status "interrupted"); SIGHUP while stepping with an

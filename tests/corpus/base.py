@@ -41,7 +41,7 @@ def make_base(out: Path) -> tuple[Path, Path, Path]:
 
 
 #: the ``heactv`` console script (console_main: exit through os._exit, as installed)
-CONSOLE = "import sys; from heactv.system.cli import console_main; console_main()"
+CONSOLE = "import sys; from heactv.system.entry import console_main; console_main()"
 
 
 def spawn(argv: list[str], *, prelude: str = "", cwd: Path | None = None, env: dict | None = None,

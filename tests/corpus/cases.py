@@ -369,7 +369,7 @@ def _check_failed_constructor(out: Path) -> None:
 #: what tests/test_corpus.py writes at each output of a run before it (an earlier result)
 EARLIER = "time,earlier.result\n0.0,1.0\n"
 
-_PYTHON = "import sys; from heactv.system.cli import console_main; console_main()"
+_PYTHON = "import sys; from heactv.system.entry import console_main; console_main()"
 
 CASES += [*kind("output paths", [
     out_case("out_is_the_system", lambda b, f, o: _run(_copy(b, o / "sys.ssp"), "--out", o / "sys.ssp"),
