@@ -454,22 +454,10 @@ def cmd_inspect(args) -> int:
     return EXIT_OK
 
 
-def _check_span(experiment, where: str) -> None:
-    """A fixed-step run shorter than one step would make no step: refused."""
-    ex = experiment
-    if ex.step is None or ex.algorithm == "adaptive":
-        return
-    span = ex.stop_time - ex.start_time
-    if 0 < span < ex.step * (1 - 1e-9):
-        raise UsageError(f"{where}: stop - start = {span!r} s is shorter than one step ({ex.step!r} s): "
-                         f"the run would make no step")
-
-
 def _run_system(system, args, out: Path | None, progress: bool, record=None):
     """The master for ``system`` under its experiment with the command line's changes."""
     from .engine.run import RunOptions, make_master
     experiment = system.experiment.replace(**_experiment_overrides(args))
-    _check_span(experiment, system.source or system.name)
     if record is not None:
         record = list(dict.fromkeys(record))   # a name given twice is one column
     isolate = getattr(args, "isolate", None)

@@ -44,6 +44,18 @@ def test_run_uses_the_systems_own_experiment(test_fmus, tmp_path):
         make_master(s, Experiment(stop_time=1.0))
 
 
+def test_the_api_refuses_what_the_cli_refuses(test_fmus):
+    """A fixed-step run shorter than one step (it would make no step and say "completed") and a
+    record name given twice (one column) are the engine's rules, not only the CLI's."""
+    s = oscillator_system(test_fmus, stop=0.5, step=0.01)
+    with pytest.raises(UsageError, match=r"stop - start = 1e-12 s is shorter than one step \(0.01 s\)"):
+        run(s, s.experiment.replace(stop_time=1e-12))
+    # the adaptive step has no fixed step to be shorter than
+    Experiment(stop_time=1e-3, step=0.01, algorithm="adaptive").check()
+    res = run(s, options=RunOptions(record=["m1.x", "m2.x", "m1.x"]))
+    assert list(res.columns) == ["time", "m1.x", "m2.x"]
+
+
 def _with_annotation(src, dst, attrs: str):
     with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w") as zo:
         for n in zi.namelist():
@@ -65,6 +77,7 @@ def _with_annotation(src, dst, attrs: str):
     ('step="0.01" algorithm="rk4"', r"algorithm='rk4' is not jacobi or gauss-seidel or adaptive"),
     ('step="0.01" outputSampling="later"', r"outputSampling='later' is not consistent or after-step"),
     ('step="0.01" stepp="0.01"', r"unknown attribute 'stepp'"),
+    ('step="2.0"', r"stop - start = 1.0 s is shorter than one step \(2.0 s\)"),
 ])
 def test_bad_annotation_attributes_are_named_with_file_and_line(test_fmus, tmp_path, attrs, message):
     good = export_ssp(oscillator_system(test_fmus, stop=1.0, step=0.01), tmp_path / "osc.ssp")

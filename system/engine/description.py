@@ -114,6 +114,10 @@ class Experiment:
             if not (self.step >= sys.float_info.min and steps <= MAX_STEPS):
                 raise UsageError(f"{where}: step size {self.step!r} s makes {steps:.3g} steps over "
                                  f"{self.stop_time - self.start_time!r} s (at most {MAX_STEPS:.0e})")
+            if self.algorithm != "adaptive" and steps < 1 - 1e-9:
+                # a fixed-step run shorter than one step would make no step and say "completed"
+                raise UsageError(f"{where}: stop - start = {self.stop_time - self.start_time!r} s is shorter "
+                                 f"than one step ({self.step!r} s): the run would make no step")
         if self.algorithm not in ALGORITHMS:
             raise UsageError(f"{where}: unknown algorithm {self.algorithm!r}; choose one of "
                              f"{', '.join(ALGORITHMS)}")

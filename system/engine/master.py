@@ -209,7 +209,8 @@ class Master:
         self.iterate_loops = iterate_loops
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
-        self.record_names = list(record) if record is not None else None
+        # a name given twice is one column
+        self.record_names = list(dict.fromkeys(record)) if record is not None else None
         self.out = Path(out) if out is not None else None
         self.flush_every = flush_every
         self.keep_in_memory = keep_in_memory
