@@ -189,6 +189,30 @@ def _spec(path: Path, system: Path, n: int, stop: float) -> Path:
     return path
 
 
+def test_handlers_are_back_right_after_an_fmu_sets_them(inputs, tmp_path):
+    """The plenum FMU sets SIGINT/SIGTERM/SIGHUP to "ignore" when it is instantiated; the master's
+    hook after each instantiation puts ours back, so SIGINT while a later FMU (the controller)
+    is being instantiated still interrupts the run at its first communication point."""
+    base, long, fmu = inputs
+    d = tmp_path / "later"
+    d.mkdir()
+    ignoring = plenum_variant(fmu, d / "ignoring.fmu", script=lambda t: t + (
+        "\n\nimport signal as _signal\n"
+        "for _s in (_signal.SIGINT, _signal.SIGTERM, _signal.SIGHUP):\n"
+        "    _signal.signal(_s, _signal.SIG_IGN)\n"))
+    marker = d / "instantiating"
+    proc = spawn(["run", long, "--stop-time", "1000", "--replace", f"plenum={ignoring}", "--out", d / "r.csv",
+                  "--summary-json", d / "s.json", "--quiet"],
+                 prelude=import_hook("controller_fmu_", marker, wait_for_signal=True))
+    wait_for(marker.exists, proc, what="the controller FMU's instantiation")
+    proc.send_signal(signal.SIGINT)
+    code, _, lines = _finish(proc)
+    assert code == 130, (code, lines)
+    assert len(lines) == 1 and lines[0].startswith("heactv: interrupted (SIGINT) at t=0"), lines
+    assert json.loads((d / "s.json").read_text())["status"] == "interrupted"
+    assert data_lines(d / "r.csv") == 1
+
+
 def test_sweeps_keep_finished_runs_and_resume(inputs, tmp_path):
     """SIGINT to an in-process sweep, SIGINT to the process group of a sweep with two dask
     workers (a terminal's Ctrl-C), SIGKILL: each keeps every finished run (whole rows, nothing

@@ -155,7 +155,7 @@ class Master:
     stop_condition : str, StopCondition or callable(t, values) -> bool, optional
         Stop before ``stop_time`` when true, e.g. ``"vehicle.x >= 50"``.
     progress : callable(t, start, stop), optional
-        Called after each step.
+        Called after each step, and with ``t = start`` right after each FMU is instantiated.
     realtime : float, optional
         Pace the run to the wall clock (simulated seconds per wall second; 1: real time) for
         hardware- and human-in-the-loop use; ``result.realtime`` counts the overruns.
@@ -314,6 +314,10 @@ class Master:
         for name in self.names:
             inst = self._new_instance(name)
             self.instances[name] = inst
+            if self.progress is not None:
+                # the caller's hook right after each instantiation too: an FMU may change the
+                # process's state there (the CLI puts back its signal handlers in this hook)
+                self.progress(self.start, self.start, self.stop)
             self.result.dostep_time_s[name] = 0.0
             self.result.dosteps[name] = 0
         self.acc: dict[tuple[str, str], _Accessor] = {}
