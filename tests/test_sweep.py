@@ -15,7 +15,7 @@ from heactv.system.engine.errors import UsageError
 from heactv.system.studies.sweep import TaskFailure, expand, parse_spec, run_sweep, run_tasks, write_table
 
 #: per-run bookkeeping that legitimately differs between the serial and the cluster run
-VOLATILE = ("wall_time_s", "worker_pid", "worker_fmu_extractions")
+VOLATILE = ("wall_time_s", "worker_pid", "worker_fmu_extractions", "worker_instantiations")
 
 
 def _spec(**sweep):
@@ -71,6 +71,21 @@ def test_fmus_extracted_once_per_worker(sweeps):
     # a worker extracts each FMU file once, whatever the number of runs it does (4 runs, 2 workers)
     for r in cluster:
         assert r["worker_fmu_extractions"] == n_files, (r["run_id"], r["worker_fmu_extractions"], n_files)
+
+
+def test_runs_reuse_the_instances_of_the_run_before(sweeps):
+    """The serial sweep's runs are one process's runs in run_id order: a run after a completed
+    one instantiates nothing (its FMUs were reset and handed back); after the failed run (its
+    instances freed) the next run instantiates every component again.  The cluster's rows equal
+    the serial ones bit for bit (test above), reuse included."""
+    from heactv.system.studies.sweep import build_tasks
+    spec, serial, _ = sweeps
+    system, _ = build_tasks(spec)
+    n = len(system.components)
+    counts = [r["worker_instantiations"] for r in serial]
+    for before, after, prev in zip(counts, counts[1:], serial):
+        made = after - before
+        assert made == (0 if prev["status"] == "completed" else n), (prev["run_id"], prev["status"], made)
 
 
 def test_table_parquet_and_csv(sweeps, tmp_path):

@@ -32,7 +32,8 @@ from . import archive
 from .description import System
 from .errors import FMUFileError, FMUInstantiationError, SimulationError, UsageError
 
-__all__ = ["Variable", "FMUFile", "load_fmu", "load_system_fmus", "Instance", "RealPort", "STATUS_NAMES"]
+__all__ = ["Variable", "FMUFile", "load_fmu", "load_system_fmus", "Instance", "RealPort", "STATUS_NAMES",
+           "instance_counts"]
 
 STATUS_NAMES = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
@@ -349,6 +350,7 @@ class Instance:
             raise FMUInstantiationError(f"{fmu.path}: fmi2Instantiate failed for instance {name!r}: {exc}"
                                + (f"; {why}" if why else "") + "".join(f"; {m}" for m in self.log)) from None
         self.component = self.slave.component
+        _COUNTS["instantiated"] += 1
         self._log_categories = categories, logging_on
         self._apply_logging()
         f = self.slave._functions
@@ -378,6 +380,8 @@ class Instance:
         if inst is None:
             inst = cls(fmu, name, fmi_log=fmi_log)
             inst._pool_key = key
+        else:
+            _COUNTS["reused"] += 1
         return inst
 
     # -- helpers ------------------------------------------------------------------------
@@ -606,6 +610,14 @@ class _Pool:
 
 _POOL = _Pool()
 atexit.register(_POOL.free_all)
+#: fmi2Instantiate calls that succeeded and instances handed back by the pool, in this process
+_COUNTS = {"instantiated": 0, "reused": 0}
+
+
+def instance_counts() -> dict[str, int]:
+    """``{"instantiated": n, "reused": m}``: this process's successful ``fmi2Instantiate``
+    calls and the instances :meth:`Instance.acquire` took from the pool instead."""
+    return dict(_COUNTS)
 
 
 def is_finite_all(values, n: int) -> bool:

@@ -550,6 +550,9 @@ def run_one(task: Mapping[str, Any]) -> dict[str, Any]:
     row["worker_pid"] = os.getpid()
     from ..engine import archive as _archive
     row["worker_fmu_extractions"] = len(_archive.extraction_folders())  # FMU contents this process loaded so far
+    from ..engine.fmu import instance_counts
+    # a worker's later runs reset and reuse the instances of its earlier ones (Instance.acquire)
+    row["worker_instantiations"] = instance_counts()["instantiated"]
     return row
 
 
@@ -659,7 +662,8 @@ def _failure_row(task: Mapping[str, Any], failure: TaskFailure) -> dict[str, Any
     return {"run_id": task["run_id"], **task["params"],
             **{q: None for q in task["summary"]}, **{f"{s}:{c}": None for s, c in task["columns"]},
             "status": "failed", "error": failure.error.splitlines()[0] if failure.error else "worker failed",
-            "wall_time_s": None, "worker_pid": None, "worker_fmu_extractions": None}
+            "wall_time_s": None, "worker_pid": None, "worker_fmu_extractions": None,
+            "worker_instantiations": None}
 
 
 def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
@@ -698,7 +702,7 @@ def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | N
 # results
 # ----------------------------------------------------------------------------------------
 #: the columns of a sweep table after the parameters and the outputs
-ROW_TAIL = ("status", "error", "wall_time_s", "worker_pid", "worker_fmu_extractions")
+ROW_TAIL = ("status", "error", "wall_time_s", "worker_pid", "worker_fmu_extractions", "worker_instantiations")
 
 
 def table_columns(spec: SweepSpec) -> list[str]:
