@@ -802,6 +802,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="distance of each run [m] (default: the scenario's 50 m)")
     ev.add_argument("--seed-base", type=_nonnegative_int, default=0, metavar="K", help="first evaluation seed (default 0)")
     ev.add_argument("--workers", type=_nonnegative_int, default=1, help="parallel workers (default 1)")
+    ev.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                    help="a parameter of every run's system (repeatable), e.g. vehicle.W=3776.85; the "
+                         "estimator's copies of a plant parameter follow it unless --estimator-mismatch")
+    ev.add_argument("--estimator-mismatch", action="store_true", dest="estimator_mismatch",
+                    help="keep the estimator's copies of plant parameters at the defaults when --set "
+                         "changes the plant (the estimator then works with a wrong model)")
     ev.add_argument("--tune", action="store_true",
                     help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
                          "tuning seeds")
@@ -849,6 +855,7 @@ def build_parser() -> argparse.ArgumentParser:
 # the studies' commands: imported when run, so that parsing the command line stays cheap
 def cmd_evaluate_estimator(args) -> int:
     from .studies.estimation import cmd_evaluate_estimator as command
+    args.plant_sets = [(k, _parse_value(v, f"--set {k}")) for k, v in _parse_assignments(args.set, "--set")]
     return command(args)
 
 

@@ -120,3 +120,32 @@ def test_replay_scores_reproduce_the_evaluation():
     # the sinkage model does not touch the slip (decoupled blocks)
     assert sc[1]["sse_slip"] == sc[0]["sse_slip"]
     assert len(r["mu_manoeuvre"]) == len(r["z"]) and 0.0 < np.max(r["mu_manoeuvre"]) <= 1.0
+
+
+def test_plant_sets_reach_the_runs_and_the_copies_follow_or_not(capsys):
+    """``--set vehicle.W=...`` changes every run's plant; the estimator's copy follows it, or keeps
+    the default with ``--estimator-mismatch``; the run's replay (checked against the FMU's outputs
+    to 1e-9 inside run_one) uses the run's own estimator parameters either way."""
+    from heactv.components.vehicle import VehicleParams
+    from heactv.system.studies.estimation import run_one, system_for
+    w = 1.1 * VehicleParams().W
+    follow, = make_params(1, distance_m=1.0, sets=[("vehicle.W", w)])
+    keep, = make_params(1, distance_m=1.0, sets=[("vehicle.W", w)], estimator_mismatch=True)
+    s_follow, _, _, notes = system_for(follow)
+    s_keep, _, _, notes_keep = system_for(keep)
+    assert s_follow.components["vehicle"].parameters["W"] == s_keep.components["vehicle"].parameters["W"] == w
+    assert s_follow.components["estimator"].parameters["W"] == w
+    assert s_keep.components["estimator"].parameters["W"] == VehicleParams().W
+    assert notes == [f"estimator.W = {w!r} (was {VehicleParams().W!r}), following --set vehicle.W"]
+    assert notes_keep == []
+    for params in (follow, keep):
+        r = run_one(params)
+        assert r["distance_m"] >= 1.0 and np.isfinite(r["sinkage_rmse_mm"])
+
+
+def test_bad_plant_set_is_one_line_before_any_run(capsys, tmp_path):
+    out = tmp_path / "ev.json"
+    code = main(["evaluate-estimator", "--runs", "2", "--set", "vehicle.WW=3", "--json", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "vehicle" in err[0] and "WW" in err[0], err
+    assert not out.exists()

@@ -41,6 +41,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -78,8 +79,10 @@ NEES_STATES = (("v_hat", "vehicle.v"), ("slip_hat", "vehicle.slip"), ("z_hat", "
 # ----------------------------------------------------------------------------------------
 def make_params(runs: int, *, filter_type: str = "ekf", distance_m: float | None = None,
                 seed_base: int = 0, estimation: Mapping[str, Any] | None = None,
-                allow_tuning_seeds: bool = False) -> list[dict[str, Any]]:
-    """The Monte Carlo runs as parameter dicts (seeds ``seed_base .. seed_base + runs - 1``)."""
+                allow_tuning_seeds: bool = False, sets: Sequence[tuple[str, Any]] = (),
+                estimator_mismatch: bool = False) -> list[dict[str, Any]]:
+    """The Monte Carlo runs as parameter dicts (seeds ``seed_base .. seed_base + runs - 1``).
+    ``sets``: ``(component.parameter, value)`` of every run's system (:func:`system_for`)."""
     if runs < 1:
         raise UsageError(f"--runs must be >= 1, got {runs}")
     if filter_type not in ("ekf", "ukf"):
@@ -89,7 +92,31 @@ def make_params(runs: int, *, filter_type: str = "ekf", distance_m: float | None
         raise UsageError(f"evaluation seeds {seeds[0]}..{seeds[-1]} overlap the tuning seeds "
                          f"{TUNING_SEEDS[0]}..{TUNING_SEEDS[-1]}: choose another --seed-base")
     return [{"seed": s, "filter_type": 0 if filter_type == "ekf" else 1, "distance_m": distance_m,
-             "estimation": dict(estimation or {})} for s in seeds]
+             "estimation": dict(estimation or {}), "sets": list(sets),
+             "estimator_mismatch": bool(estimator_mismatch)} for s in seeds]
+
+
+def system_for(params: Mapping[str, Any]):
+    """``(system, scenario, algorithm, notes)`` of one run: the default system with the run's seed,
+    filter and distance, then ``params["sets"]``; the estimator's copies of a changed plant
+    parameter follow it (heactv.system.vehicle.copies) unless ``params["estimator_mismatch"]``."""
+    from ..engine.checks import assign_value
+    from ..vehicle.copies import follow_plant
+    from ..vehicle.scenario import SCENARIO, default_system
+    scen = copy.deepcopy(dict(SCENARIO))
+    est = {**scen["estimation"], **dict(params.get("estimation") or {})}
+    est["seed"] = int(params.get("seed", est.get("seed", 0)))
+    est["filter_type"] = int(params.get("filter_type", 0))
+    scen["estimation"] = est
+    if params.get("distance_m") is not None:
+        scen["distance_m"] = float(params["distance_m"])
+    algorithm = str(params.get("algorithm") or scen["algorithm"])
+    system = default_system(scenario=scen, algorithm=algorithm)
+    sets = list(params.get("sets") or ())
+    for key, value in sets:
+        assign_value(system, key, value, where="--set")
+    notes = [] if params.get("estimator_mismatch") else follow_plant(system, [k for k, _ in sets])
+    return system, scen, algorithm, notes
 
 
 def moving_average(t: np.ndarray, y: np.ndarray, window_s: float) -> np.ndarray:
@@ -212,25 +239,20 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     consistency statistics.  Deterministic for given params."""
     from heactv.components.vehicle import VehicleParams
     from ..engine.run import run
-    from ..vehicle.scenario import SCENARIO, default_system, estimation_parameters
     from ..vehicle.summary import summarize
-    scen = copy.deepcopy(dict(SCENARIO))
-    est = {**scen["estimation"], **dict(params.get("estimation") or {})}
-    est["seed"] = int(params["seed"])
-    est["filter_type"] = int(params.get("filter_type", 0))
-    scen["estimation"] = est
-    if params.get("distance_m") is not None:
-        scen["distance_m"] = float(params["distance_m"])
-    algorithm = str(params.get("algorithm") or scen["algorithm"])
-    res = run(default_system(scenario=scen, algorithm=algorithm))
+    system, scen, algorithm, _ = system_for(params)
+    res = run(system)
     cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
     summary = summarize(cols, res.status, res.steps)
     if res.status not in ("completed", "stopped"):
         raise UsageError(f"run with seed {params['seed']}: {res.status} ({res.reason})")
-    cols = {c: np.asarray(res.column(c), dtype=float) for c in res.columns}
     t = cols["time"]
+    vehicle = system.components["vehicle"].parameters
     vp = VehicleParams()
-    ep = estimation_parameters(scen, {"r_sprocket": vp.r_sprocket}, algorithm, float(scen["step_s"]))["estimator"]
+    r_sprocket = float(vehicle.get("r_sprocket", vp.r_sprocket))
+    v_eps = float(vehicle.get("v_eps", vp.v_eps))
+    # the replay runs the estimator with the run's own parameters (copies included)
+    ep = dict(system.components["estimator"].parameters)
     rep = replay_estimator(cols, ep, input_lead=_input_lead(algorithm))
     # the replay must reproduce the FMU's outputs (same code, same inputs)
     from heactv.components.estimator import Estimator
@@ -243,7 +265,7 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
             raise UsageError(f"estimator replay differs from the FMU run by {d:g} in {nm}")
     sel = t >= t[0] + T_SKIP
     sels = sel & (cols["vehicle.v"] >= V_EVAL_MIN)
-    raw_slip, raw_z = raw_values(cols, vp.r_sprocket, vp.v_eps)
+    raw_slip, raw_z = raw_values(cols, r_sprocket, v_eps)
     ma_slip = moving_average(t, raw_slip, float(params.get("ma_window_slip_s", MA_WINDOW_SLIP_S)))
     ma_z = moving_average(t, raw_z, float(params.get("ma_window_z_s", MA_WINDOW_Z_S)))
     slip, z = cols["vehicle.slip"], cols["vehicle.z"]
@@ -259,7 +281,7 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "seed": int(params["seed"]),
         "algorithm": algorithm, "lag_steps": L,
-        "filter_type": est["filter_type"],
+        "filter_type": int(params.get("filter_type", 0)),
         "time": t[sel],
         "slip": slip[sel], "slip_hat": cols["estimator.slip_hat"][sel], "slip_std": cols["estimator.slip_std"][sel],
         "z": z[sel], "z_hat": cols["estimator.z_hat"][sel], "z_std": cols["estimator.z_std"][sel],
@@ -614,11 +636,20 @@ def cmd_evaluate_estimator(args) -> int:
                 f.write(text + "\n")
         print(text)
         return 0
-    plist = make_params(args.runs, filter_type=args.filter, distance_m=args.distance, seed_base=args.seed_base)
+    sets = list(getattr(args, "plant_sets", None) or ())
+    mismatch = bool(getattr(args, "estimator_mismatch", False))
+    plist = make_params(args.runs, filter_type=args.filter, distance_m=args.distance, seed_base=args.seed_base,
+                        sets=sets, estimator_mismatch=mismatch)
+    # a bad --set is one line before any run; the copies' notes once
+    _, _, _, notes = system_for(plist[0])
+    for note in notes:
+        print(f"heactv: {note}" if note.startswith("warning:") else f"heactv: note: {note}", file=sys.stderr)
     results = run_all(plist, args.workers)
     ev = evaluate(results)
     ev["runner"] = "heactv.system.studies.sweep.run_tasks" if args.workers > 1 else "serial"
     ev["distance_m"] = args.distance
+    ev["sets"] = {k: v for k, v in sets}
+    ev["estimator_mismatch"] = mismatch
     if args.out:
         out = Path(args.out)
         with staged_folder(out) as stage:
