@@ -160,3 +160,33 @@ def test_awkward_ssp_name_and_member_names(default_fmus, reference, tmp_path):
     assert _leftovers(tmp_path) == []
     (unpacked,) = (tmp_path / "cache" / "ssp").iterdir()   # the awkward member was the one run
     assert (unpacked / member).is_file() and not (unpacked / "resources" / "propeller.fmu").exists()
+
+
+def test_export_percent_encodes_sources_and_the_reader_decodes(default_fmus, reference, tmp_path):
+    """SSP ``source`` attributes are URI references: the export percent-encodes a member name with
+    '%' or spaces (``a%41b`` becomes ``a%2541b``), so a decoding reader finds the member; our
+    reader decodes, so a foreign tool's ``a%20b.fmu`` names the member ``a b.fmu``."""
+    from heactv.system.engine.ssp import export_ssp, read_ssp
+    from heactv.system.vehicle.scenario import default_system
+    s = default_system()
+    s.components["vehicle"].fmu = str(shutil.copy(default_fmus["vehicle"], tmp_path / f"{PERCENT}.fmu"))
+    ssp = export_ssp(s, tmp_path / "pct.ssp")
+    with zipfile.ZipFile(ssp) as z:
+        ssd = z.read("SystemStructure.ssd").decode()
+        assert f"resources/{PERCENT}.fmu" in z.namelist()
+    from urllib.parse import quote, unquote
+    encoded = quote(f"resources/{PERCENT}.fmu", safe="/")
+    assert f'source="{encoded}"' in ssd and unquote(encoded) == f"resources/{PERCENT}.fmu"
+    assert Path(read_ssp(ssp).components["vehicle"].fmu).name == f"{PERCENT}.fmu"
+    r = _cli(["run", ssp, "--stop-time", "0.1", "--quiet", "--out", tmp_path / "out.csv"], _env(tmp_path))
+    _ok(r)
+    assert (tmp_path / "out.csv").read_text() == reference
+    # a foreign writer's encoded space
+    foreign = tmp_path / "foreign.ssp"
+    with zipfile.ZipFile(ssp) as zi, zipfile.ZipFile(foreign, "w", zipfile.ZIP_DEFLATED) as zo:
+        for n in zi.namelist():
+            data = zi.read(n)
+            if n == "SystemStructure.ssd":
+                data = data.replace(b'source="resources/propeller.fmu"', b'source="resources/pro%20peller.fmu"')
+            zo.writestr("resources/pro peller.fmu" if n == "resources/propeller.fmu" else n, data)
+    assert Path(read_ssp(foreign).components["propeller"].fmu).name == "pro peller.fmu"

@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import posixpath
 import threading
+import urllib.parse
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -75,11 +76,18 @@ def _parse(path: Path, schema: str, what: str, display: str | None = None):
     return tree
 
 
+def _source_uri(member: str) -> str:
+    """The ``source`` attribute (a URI reference, SSP 1.0) of the archive member ``member``:
+    percent-encoded, so a ``%`` or a space in a file name survives a reader that decodes."""
+    return urllib.parse.quote(member, safe="/")
+
+
 def _source_member(src: str | None) -> str | None:
     """The archive member a ``source`` attribute names (as :func:`_inside` resolves it against
     the archive's top folder), or None for a URL, an absolute path or one outside."""
     if not src:
         return None
+    src = urllib.parse.unquote(src)
     if src.startswith("file:"):
         src = src[5:].lstrip("/") if src.startswith("file:///") is False else src[7:]
     if "://" in src or src.startswith(("/", "\\")):
@@ -195,6 +203,7 @@ def _bindings(el, base: Path, root: Path, where: str) -> list[tuple[str, dict[st
 
 
 def _inside(base: Path, src: str, root: Path, where: str, line: int | None, what: str) -> Path:
+    src = urllib.parse.unquote(src)  # a URI reference (SSP 1.0): "%20" is a space, "%25" a "%"
     if src.startswith("file:"):
         src = src[5:].lstrip("/") if src.startswith("file:///") is False else src[7:]
     if "://" in src:
@@ -502,7 +511,7 @@ def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
         fmu = fmus[name]
         el = etree.SubElement(elements, _q("ssd", "Component"), name=name,
                               type="application/x-fmu-sharedlibrary",
-                              source=f"resources/{res_names[Path(comp.fmu).resolve()]}")
+                              source=_source_uri(f"resources/{res_names[Path(comp.fmu).resolve()]}"))
         conn_vars = list(connected.get(name, []))
         for pname in comp.parameters:
             if pname not in conn_vars:
@@ -533,7 +542,7 @@ def export_ssp(system: System, path: str | os.PathLike, *, osp: bool = False,
                 pv = etree.SubElement(b, _q("ssd", "ParameterValues"))
                 pv.append(_ssv(parameter_set, values))
             else:
-                etree.SubElement(pb, _q("ssd", "ParameterBinding"), source=f"resources/{name}.ssv")
+                etree.SubElement(pb, _q("ssd", "ParameterBinding"), source=_source_uri(f"resources/{name}.ssv"))
                 ssv_files[f"resources/{name}.ssv"] = etree.tostring(
                     _ssv(parameter_set, values), xml_declaration=True, encoding="UTF-8", pretty_print=True)
     if system.connections:
