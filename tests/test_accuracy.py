@@ -61,3 +61,19 @@ def test_adaptive_section_is_kept_and_replaced():
     assert adaptive_block(one) == f"{ADAPTIVE_BEGIN}\n## Error-controlled variable step\n\nfirst\n{ADAPTIVE_END}"
     two = replace_adaptive_block(one + "tail\n", "## Error-controlled variable step\n\nsecond")
     assert "first" not in two and "second" in two and two.endswith("tail\n") and two.count(ADAPTIVE_BEGIN) == 1
+
+
+def test_largest_errors_are_placed_by_the_reference_position(fast):
+    """The reading names the vehicle's position at the time of each largest error (from the
+    reference), not a fixed place."""
+    ref = {"time": np.array([0.0, 1.0, 2.0]), "vehicle.x": np.array([0.0, 15.2, 30.0])}
+    run = {"time": ref["time"]}
+    for q in A.QUANTITIES:
+        ref[q] = np.zeros(3)
+        run[q] = np.array([0.0, 2.0, 1.0])
+    e = A.errors(ref, run, ref["time"])
+    assert e["vehicle.z"]["t_max"] == 1.0 and e["vehicle.z"]["x_at_max"] == 15.2
+    text = A.reading(fast)
+    for q in ("vehicle.z", "plenum.p_cushion"):
+        err = fast["runs"]["jacobi"]["0.01"]["errors"][q]
+        assert f"t = {err['t_max']:.1f} s (x = {err['x_at_max']:.1f} m" in text

@@ -31,7 +31,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..vehicle.scenario import plain_system
+from ..vehicle.scenario import SCENARIO, plain_system
 
 __all__ = ["QUANTITIES", "STEPS", "FAST", "reference", "cosimulate", "errors",
            "observed_order", "study", "write_doc", "cmd_accuracy"]
@@ -98,7 +98,21 @@ def errors(ref: dict, run: dict, grid: np.ndarray) -> dict[str, dict[str, float]
         k = int(np.argmax(np.abs(d)))
         out[q] = {"max_abs": float(np.abs(d[k])), "rms": float(np.sqrt(np.mean(d * d))),
                   "t_max": float(grid[k])}
+        if "vehicle.x" in ref:
+            # where the vehicle is (the reference's position) when the error is largest
+            out[q]["x_at_max"] = float(_on_grid(ref, grid, "vehicle.x")[k])
     return out
+
+
+def _where(e: dict) -> str:
+    """`` (x = 35.0 m, the end of the soft patch)`` for an error entry of :func:`errors`."""
+    x = e.get("x_at_max")
+    if x is None:
+        return ""
+    patch = SCENARIO["patch1"]
+    near = [f"the {name} of the soft patch" for name, edge in (("start", patch["x_start"]), ("end", patch["x_end"]))
+            if abs(x - float(edge)) <= 1.0]
+    return f" (x = {x:.1f} m{', ' + near[0] if near else ''})"
 
 
 def observed_order(steps: Sequence[float], errs: Sequence[float]) -> float:
@@ -219,12 +233,13 @@ def reading(results: dict) -> str:
     parts = ["Reading: the error falls with the step for both algorithms, first order where the run is "
              "smooth (zero-order hold of the exchanged inputs; orders above)."]
     if "0.01" in runs["jacobi"]:
-        tz = runs["jacobi"]["0.01"]["errors"]["vehicle.z"].get("t_max")
-        tp = runs["jacobi"]["0.01"]["errors"]["plenum.p_cushion"].get("t_max")
-        if tz is not None:
-            parts.append(f"The largest sinkage and cushion-pressure errors occur at t = {tz:.1f} s and {tp:.1f} s, "
-                         "about where the vehicle reaches x = 35 m, the end of the soft patch (a step change of "
-                         "k_p and m_m): such events dominate the max norm, so the max-norm slopes scatter around 1.")
+        ez = runs["jacobi"]["0.01"]["errors"]["vehicle.z"]
+        ep = runs["jacobi"]["0.01"]["errors"]["plenum.p_cushion"]
+        if ez.get("t_max") is not None:
+            parts.append(f"Under Jacobi at 10 ms the largest sinkage error occurs at t = {ez['t_max']:.1f} s{_where(ez)} "
+                         f"and the largest cushion-pressure error at t = {ep['t_max']:.1f} s{_where(ep)}: local events "
+                         "(the patch edges are step changes of k_p and m_m, and the controllers answer them) dominate "
+                         "the max norm, so the max-norm slopes scatter around 1.")
     ej = runs["jacobi"][hmax]["errors"]["vehicle.v"]
     if ej["max_abs"] > 0.5 * scale_v:
         parts.append(f"Jacobi at {steps[-1] * 1e3:g} ms breaks down (speed error {ej['max_abs']:.2f} m/s, largest at "
