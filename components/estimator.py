@@ -126,8 +126,8 @@ from filterpy.kalman import (ExtendedKalmanFilter, IMMEstimator, KalmanFilter, M
 from ._params import Parameters, param
 from ._subsystem import Signal, Subsystem
 from .errors import HeactvError
-from .plenum import PlenumParams, fan_flow, leak_gap, leakage_flow
-from .terrain import TerrainParams
+from .plenum import PlenumParams, fan_flow, ground_sinkage, leak_gap, leakage_flow
+from .terrain import TerrainParams, hydraulic_diameter, plate_contact
 from .vehicle import VehicleParams
 
 __all__ = ["EstimatorParams", "Estimator", "IV", "II", "IZ", "IZD", "IB", "QUIET", "MANOEUVRE", "track_load_shape",
@@ -287,6 +287,12 @@ class EstimatorParams(Parameters):
     plenum_p_reg: float = _plant_copy(PlenumParams, "p_reg", "sinkage_model 3")
     plenum_omega_fan0: float = _plant_copy(PlenumParams, "omega_fan0", "sinkage_model 3")
     vehicle_H0: float = _plant_copy(VehicleParams, "H0", "sinkage_model 3; the default system's is 0.05 m")
+    cushion_soil: int = param(1, "1", "issue 16: the terrain's ground under the cushion (terrain.plate_contact, "
+                              "plenum.ground_sinkage)", choices={0: "not modelled (the model before issue 16)",
+                                                                 1: "the base soil: z_g(p) and the plate's contact"},
+                              doc="sinkage_model 3: the ground under the cushion in the flow balance and the plate "
+                                  "model: its sinkage under the cushion pressure (in the leakage gap) and the plate's "
+                                  "soil contact load, on the base soil (1), or neither (0)")
     vehicle_k_s: float = _plant_copy(VehicleParams, "k_s", "sinkage_model 3")
     vehicle_c_s: float = _plant_copy(VehicleParams, "c_s", "sinkage_model 3")
     vehicle_s0: float = _plant_copy(VehicleParams, "s0", "sinkage_model 3")
@@ -882,6 +888,9 @@ class Estimator(Subsystem):
         self.plenum = PlenumParams(A_C=p.A_C, L_C_len=p.A_C / width, B_C=width,
                                    **{n[len("plenum_"):]: getattr(p, n) for n in p.__dataclass_fields__
                                       if n.startswith("plenum_")})
+        # the cushion plate's footprint on the ground under the cushion (terrain.plate_contact)
+        self._A_ac = self.plenum.L_C_len * self.plenum.B_C
+        self._D_hc = hydraulic_diameter(self.plenum.B_C, self.plenum.L_C_len)
         # constants of the parameters
         self._T = 1.0 / p.rate
         #: per scalar measurement: (name, period, input of the value, input of its flag, state of the last
@@ -1120,13 +1129,15 @@ class Estimator(Subsystem):
             s0 = float(x[_PLATE])
             s1 = s0
             if p_ok:
-                # plate springs, s' = a (q - s) with q = A_C p / (4 k_s), a = k_s / c_s, over the period,
-                # exact for p linear between the two samples (held at the last one without a new sample):
-                # s(t + dt) = q1 + (s - q0) e^{-a dt} - (q1 - q0) (1 - e^{-a dt}) / (a dt)
+                # plate springs, s' = a (q - s) with q = (A_C p + F_plate_soil) / (4 k_s), a = k_s / c_s, over
+                # the period, exact for q linear between the two samples (held at the last one without a new
+                # sample): s(t + dt) = q1 + (s - q0) e^{-a dt} - (q1 - q0) (1 - e^{-a dt}) / (a dt);
+                # F_plate_soil = A_ac (p(d) - p(z_g)) where the plate reaches below the ground the cushion
+                # pressure leaves (terrain.plate_contact at the combined sinkage estimate and s0)
                 a = p.vehicle_k_s / p.vehicle_c_s
                 e = math.exp(-a * dt)
-                q0 = p.A_C * float(x[_P_PREV]) / (4.0 * p.vehicle_k_s)
-                q1 = p.A_C * p_now / (4.0 * p.vehicle_k_s) if pair else q0
+                q0 = self._plate_load(float(x[_P_PREV]), s0) / (4.0 * p.vehicle_k_s)
+                q1 = self._plate_load(p_now, s0) / (4.0 * p.vehicle_k_s) if pair else q0
                 s1 = q1 + (s0 - q0) * e - (q1 - q0) * (1.0 - e) / (a * dt)
             lag = p.fan_cmd_lag
             if x[_CMD_N] >= lag:
@@ -1140,6 +1151,16 @@ class Estimator(Subsystem):
         if math.isfinite(cmd):
             x[_CMD_2], x[_CMD_1] = x[_CMD_1], cmd
             x[_CMD_N] = min(float(x[_CMD_N]) + 1.0, 2.0)
+
+    def _plate_load(self, p_c: float, s: float) -> float:
+        """Load on the cushion plate ``A_C p_c + F_plate_soil`` [N] at the combined sinkage estimate
+        (the plant's vehicle: F_plate = F_lift + F_plate_soil; terrain.plate_contact on the base soil)."""
+        p = self.params
+        if not p.cushion_soil:
+            return p.A_C * p_c
+        z = float(self.imm.x[0, 0]) if self.imm is not None else self._filter_value(IZ)
+        F_soil = plate_contact(p.vehicle_H0 - z + s, p_c, p.soil_k_p, p.soil_m_m, self._D_hc, self._A_ac)[0]
+        return p.A_C * p_c + F_soil
 
     def _update_flow(self, x, c: float, p0: float, p1: float, s1: float, T: float) -> float:
         r"""The flow balance over one period as a sinkage-rate measurement of every IMM model.
@@ -1166,10 +1187,16 @@ class Estimator(Subsystem):
         H0 = p.vehicle_H0
         # fan speed at mid-period (exact lag, command held)
         w_mid = c + (float(x[_FAN]) - c) * math.exp(-0.5 * T / pp.tau_fan)
+        pb = 0.5 * (p0 + p1)
+        # the ground under the cushion sinks under the cushion pressure (plenum.ground_sinkage on the base
+        # soil): the leakage sees the gap to that surface, g = H0 - z + s + z_g(p_bar).  On a softer soil
+        # than the base (the soft patch) z_g is larger than this and the sinkage estimate is biased low
+        # (docs/estimation.md): the default system uses sinkage_model 2.
+        if p.cushion_soil:
+            H0 = H0 + ground_sinkage(pb, p.soil_k_p, p.soil_m_m, pp)
         g_hat = H0 - float(imm.x[0, 0]) + s
         # the plate's mean rate over the period
         s_dot = (s1 - s) / T
-        pb = 0.5 * (p0 + p1)
         vol = p.A_C * (pp.h_i + max(g_hat, 0.0))
         # m = (s1 - s0)/T - [Q_fan - (V/n) d ln(p + p_atm)/dt] / A_C - b
         q_in = fan_flow(pb, w_mid, pp) - vol / pp.n_poly * math.log((p1 + pp.p_atm) / (p0 + pp.p_atm)) / T
@@ -1182,9 +1209,10 @@ class Estimator(Subsystem):
             # = c_leak h  (Q_leak ~ h, plenum.leakage_flow)
             sds, h_nodes = [], []
             for st in states:
-                sd, g0 = math.sqrt(max(st[2], 0.0)), H0 - st[0]
+                sd = math.sqrt(max(st[2], 0.0))
                 sds.append(sd)
-                h_nodes.append([leak_gap(g0 - sd * xi + s, pp) for xi in _GH_XL])
+                # node z_i = z_j + sd x_i: h(H0 - z_i + s)  (H0 here includes z_g)
+                h_nodes.append([leak_gap(H0 - zi + s, pp) for zi in [st[0] + sd * xi for xi in _GH_XL]])
             c_leak = leakage_flow(pb, 1.0, pp) / p.A_C
         lik, m_hat, S_all, posts = [], [], [], []
         for j, (z_j, zd_j, Pzz, Pzd, _, Pdd) in enumerate(states):

@@ -1,6 +1,8 @@
 """Estimator after its speed rewrite: the same trajectories as the filterpy-object implementation it
 replaced, and a rollback that restores it bit for bit.
 
+The reference predates the plant's ground under the cushion (issue 16), so its configurations run
+with ``cushion_soil = 0`` (the flow balance's model as it was).
 ``tests/reference/estimator_reference.npz`` was written by ``python -m benchmarks.estimator_cost
 reference`` with the estimator before the rewrite (git c42825a: filterpy's ExtendedKalmanFilter /
 UnscentedKalmanFilter objects and IMMEstimator): the inputs (220 samples at 10 ms: noisy, seeded
@@ -29,6 +31,11 @@ RTOL = 1e-12
 def reference():
     with np.load(REFERENCE) as ref:
         return {k: ref[k] for k in ref.files}
+
+
+def _params(reference, config: str) -> dict:
+    """The configuration's parameters, with the cushion soil the reference did not model."""
+    return {**json.loads(str(reference[f"{config}/params"])), "cushion_soil": 0}
 
 
 def _configs():
@@ -78,7 +85,7 @@ def test_reference_is_small_and_complete(reference):
 
 @pytest.mark.parametrize("config", _configs())
 def test_matches_the_reference(reference, config):
-    params = EstimatorParams(**json.loads(str(reference[f"{config}/params"])))
+    params = EstimatorParams(**_params(reference, config))
     h = float(reference[f"{config}/h"])
     ref = reference[f"{config}/x"]
     est = Estimator(params)
@@ -111,7 +118,7 @@ def test_rollback_is_bit_identical(reference, filter_type, sinkage_model):
     # restored into the same instance after running on, and into a new one: the same outputs bit for bit
     U = reference["U"]
     h = 0.01
-    params = EstimatorParams(**{**json.loads(str(reference[f"ekf_m{sinkage_model}/params"])),
+    params = EstimatorParams(**{**_params(reference, f"ekf_m{sinkage_model}"),
                                 "filter_type": filter_type})
     k_save = 120  # before the sinkage step (at 60 % of the record) and in the pressure dropout's wake
     est = Estimator(params)

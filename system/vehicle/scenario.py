@@ -127,9 +127,11 @@ ESTIMATION: dict[str, Any] = {
     "q_slip": 0.1,             # [1/s] tune()'s optimum (flat for the EKF; the UKF needs it: 2.0 -> 0.7 pp)
     "q_z": 1e-3,               # [m2/s3]
     "v_min_encoder": 1.0,      # [m/s] no encoder update near standstill (start-up slip swings)
-    # the sinkage IMM with the cushion-pressure input and the plenum's flow balance, which reads
-    # the controller's fan command (ESTIMATOR_CONNECTIONS); docs/estimation.md, "Sinkage model 3"
-    "sinkage_model": 3,
+    # the sinkage IMM with the cushion-pressure input (docs/estimation.md, "Sinkage model 2").  The
+    # flow balance (sinkage_model 3) assumes the base soil under the cushion, whose sinkage under the
+    # cushion pressure now enters the leakage gap (issue 16): in the soft patch it biases the sinkage
+    # estimate by ~28 mm, so the default system no longer uses it
+    "sinkage_model": 2,
 }
 
 SOIL_SARAWAK: dict[str, float] = {  # P2 Table 1 (Sarawak), the terrain FMU's defaults
