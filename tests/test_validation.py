@@ -400,3 +400,25 @@ def test_cli_registers_validate_and_accuracy():
     a = p.parse_args(["accuracy", "--fast"])
     assert a.command == "accuracy" and a.fast
     assert {"validate", "accuracy"} <= set(cli.COMMANDS)
+
+
+def test_fan_power_to_hold_balances_the_load():
+    """The fan that would hold a sinkage: the air carries what the tracks do not (p A_C + A_t(z) p(z)
+    = W), the leak is P1 Eq. 11 through the gap to the sunk ground, and at the tracks-alone static
+    sinkage nothing is left for the air."""
+    from heactv.components import plenum as plm
+    from heactv.components import terrain as ter
+    from heactv.components.plenum import PlenumParams
+    from heactv.components.terrain import TerrainParams
+    from heactv.system.studies.validation import W_LOADED, fan_power_to_hold
+    tp, pp, soil = TerrainParams(), PlenumParams(), ter.SARAWAK
+    f = fan_power_to_hold(0.07, soil.k_p, soil.m_m)
+    F_t = float(ter.track_area(0.07, tp.B, tp.L_YZ, tp.theta, tp.R_rs)) * float(ter.pressure(0.07, soil.k_p, soil.m_m, tp.D_h))
+    assert f["p_Pa"] * pp.A_C + F_t == pytest.approx(W_LOADED, rel=1e-12)
+    # the ground's sinkage is the inverse of Wong's law on the cushion footprint at p
+    assert float(ter.pressure(f["z_ground_m"], soil.k_p, soil.m_m, tp.D_hc)) == pytest.approx(f["p_Pa"], rel=1e-10)
+    assert f["Q_m3s"] == pytest.approx(plm.leakage_flow(f["p_Pa"], plm.leak_gap(f["gap_m"], pp), pp), rel=1e-12)
+    assert f["P_electric_W"] == pytest.approx(f["p_Pa"] * f["Q_m3s"] / (pp.eta_fan * pp.eta_motor), rel=1e-12)
+    z_alone = ter.static_track_sinkage(W_LOADED)
+    none = fan_power_to_hold(z_alone, soil.k_p, soil.m_m)
+    assert abs(none["p_Pa"]) < 1e-6 * W_LOADED and none["P_air_W"] < 1e-6

@@ -310,6 +310,32 @@ def delta_sweep(soil: ter.SoilParams = P1_SARAWAK, W: float = W_LOADED, n: int =
             "fmu_vs_component": _maxdiff(y, yc)}
 
 
+def fan_power_to_hold(z: float, k_p: float, m_m: float, W: float = W_LOADED) -> dict[str, float]:
+    """What holding the track sinkage ``z`` on a soil ``k_p, m_m`` with the cushion air alone asks of
+    the fan (quasi-static, the component defaults otherwise).
+
+    The tracks carry ``F_t = A_t(z) p(z)`` (P1 Eqs. 5-6); the air carries the rest at
+    ``p = (W - F_t) / A_C``; the plate springs compress by ``s = (W - F_t) / (4 k_s)``; the ground
+    under the cushion sinks by ``z_g(p)`` (terrain.cushion_ground_sinkage), so the skirt leaks
+    through the gap ``g = H0 - z + s + z_g`` (plenum.leak_gap, leakage_flow: P1 Eq. 11); the fan
+    must deliver that flow at that pressure: air power ``p Q``, electrical ``p Q / (eta_fan
+    eta_motor)``.  ``gap_m < 0`` means the plate rests on the soil (the air cannot hold ``z``).
+    """
+    from ...components.vehicle import VehicleParams
+    tp, pp, vp = TerrainParams(), PlenumParams(), VehicleParams()
+    H0 = float(plain_system().components["vehicle"].parameters.get("H0", vp.H0))
+    F_t = float(ter.track_area(z, tp.B, tp.L_YZ, tp.theta, tp.R_rs)) * float(ter.pressure(z, k_p, m_m, tp.D_h))
+    load = max(W - F_t, 0.0)
+    p = load / pp.A_C
+    s = load / (4.0 * vp.k_s)
+    z_g = float(ter.cushion_ground_sinkage(p, k_p, m_m, tp.D_hc))
+    gap = H0 - z + s + z_g
+    Q = plm.leakage_flow(p, plm.leak_gap(gap, pp), pp)
+    q_fan_max = plm.fan_flow(p, pp.omega_max, pp)
+    return {"p_Pa": p, "gap_m": gap, "z_ground_m": z_g, "Q_m3s": Q, "P_air_W": p * Q,
+            "P_electric_W": p * Q / (pp.eta_fan * pp.eta_motor), "Q_fan_max_m3s": q_fan_max}
+
+
 def ground_nominal_pressure(z: float, soil: ter.SoilParams) -> float:
     """P2's ground nominal pressure (GNP) at sinkage z: P = k_p z + 4 m_m z^2 / D_h with
     D_h = D_ht + D_hc (P2 text under Fig. 8: track and cushion hydraulic diameters)."""
@@ -1363,8 +1389,20 @@ def validate(fast: bool = False, build_dir=None, log=print) -> dict[str, Any]:
         for e in entries:
             if e["id"] == "p1_sinkage_70" and zmax is not None:
                 e["reason"] += (f"; the 50 m default run with the soft patch (k_p, m_m halved) reaches "
-                                f"{1e3 * zmax:.0f} mm there")
+                                f"{1e3 * zmax:.0f} mm there") + _soft_patch_fan(Z_LIMIT)
     return res
+
+
+def _soft_patch_fan(z: float) -> str:
+    """The fan that would hold ``z`` in the default scenario's soft patch (:func:`fan_power_to_hold`)."""
+    from ..vehicle.scenario import SCENARIO
+    soil, patch = ter.SARAWAK, SCENARIO["patch1"]
+    f = fan_power_to_hold(z, soil.k_p * float(patch["factor_k_p"]), soil.m_m * float(patch["factor_m_m"]))
+    return (f"; holding {1e3 * z:.0f} mm there with the air alone needs {f['p_Pa'] / 1e3:.2f} kPa across a "
+            f"{1e3 * f['gap_m']:.0f} mm gap to the ground, which sinks {1e3 * f['z_ground_m']:.0f} mm under that "
+            f"pressure: {f['Q_m3s']:.1f} m3/s, {f['P_air_W'] / 1e3:.1f} kW of air power, "
+            f"{f['P_electric_W'] / 1e3:.0f} kW electrical (our fan gives {f['Q_fan_max_m3s']:.2f} m3/s at that "
+            "pressure)")
 
 
 def _jsonable(o):
