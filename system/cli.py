@@ -455,22 +455,10 @@ def cmd_inspect(args) -> int:
     return EXIT_OK
 
 
-def _check_span(experiment, where: str) -> None:
-    """A fixed-step run shorter than one step would make no step: refused."""
-    ex = experiment
-    if ex.step is None or ex.algorithm == "adaptive":
-        return
-    span = ex.stop_time - ex.start_time
-    if 0 < span < ex.step * (1 - 1e-9):
-        raise UsageError(f"{where}: stop - start = {span!r} s is shorter than one step ({ex.step!r} s): "
-                         f"the run would make no step")
-
-
 def _run_system(system, args, out: Path | None, progress: bool, record=None):
     """The master for ``system`` under its experiment with the command line's changes."""
     from .engine.run import RunOptions, make_master
     experiment = system.experiment.replace(**_experiment_overrides(args))
-    _check_span(experiment, system.source or system.name)
     if record is not None:
         record = list(dict.fromkeys(record))   # a name given twice is one column
     isolate = getattr(args, "isolate", None)
@@ -821,6 +809,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="distance of each run [m] (default: the scenario's 50 m)")
     ev.add_argument("--seed-base", type=_nonnegative_int, default=0, metavar="K", help="first evaluation seed (default 0)")
     ev.add_argument("--workers", type=_nonnegative_int, default=1, help="parallel workers (default 1)")
+    ev.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                    help="a parameter of every run's system (repeatable), e.g. vehicle.W=3776.85; the "
+                         "estimator's copies of a plant parameter follow it unless --estimator-mismatch")
+    ev.add_argument("--estimator-mismatch", action="store_true", dest="estimator_mismatch",
+                    help="keep the estimator's copies of plant parameters at the defaults when --set "
+                         "changes the plant (the estimator then works with a wrong model)")
     ev.add_argument("--tune", action="store_true",
                     help="instead: tune q_slip, q_z, the sinkage IMM and the moving-average windows on the "
                          "tuning seeds")
@@ -868,6 +862,7 @@ def build_parser() -> argparse.ArgumentParser:
 # the studies' commands: imported when run, so that parsing the command line stays cheap
 def cmd_evaluate_estimator(args) -> int:
     from .studies.estimation import cmd_evaluate_estimator as command
+    args.plant_sets = [(k, _parse_value(v, f"--set {k}")) for k, v in _parse_assignments(args.set, "--set")]
     return command(args)
 
 
@@ -904,12 +899,19 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def main(argv: Sequence[str] | None = None, *, restore_signals: bool = True) -> int:
+def main(argv: Sequence[str] | None = None, *, restore_signals: bool = True,
+         early_signals: Sequence[int] = ()) -> int:
     """Run one command; returns the exit status (see the module docstring).  SIGINT, SIGTERM and
     SIGHUP are handled from the first line on (:class:`_Signals`); the previous handlers are put
-    back at the end (``restore_signals=False``: ours stay, noting any later signal)."""
+    back at the end (``restore_signals=False``: ours stay, noting any later signal).
+    ``early_signals``: signals received before (the console script's :mod:`heactv.system.entry`
+    notes them while this module loads); the first ends the command at once."""
     _SIGNALS.install()
     try:
+        if early_signals:
+            _SIGNALS.signum = int(early_signals[0])
+            print(f"heactv: interrupted ({_signal_name(_SIGNALS.signum)})", file=sys.stderr)
+            return _SIGNALS.exit_code()
         return _main(argv)
     finally:
         if restore_signals:
@@ -967,9 +969,10 @@ def _main(argv: Sequence[str] | None) -> int:
             undo_warnings()
 
 
-def console_main() -> None:  # pragma: no cover - the process exit itself
-    """The ``heactv`` console script: :func:`main`, then everything flushed and the process ended
-    with ``os._exit`` and the run's exit code.
+def console_main(early_signals: Sequence[int] = ()) -> None:  # pragma: no cover - the process exit itself
+    """The ``heactv`` console script (through :mod:`heactv.system.entry`, which notes the signals
+    received while this module loads: ``early_signals``): :func:`main`, then everything flushed
+    and the process ended with ``os._exit`` and the run's exit code.
 
     Every file was written whole and closed by then.  ``os._exit`` skips the interpreter's
     teardown, where pythonfmu 0.7.0 FMUs that import numpy/scipy can corrupt the heap
@@ -977,7 +980,7 @@ def console_main() -> None:  # pragma: no cover - the process exit itself
     list``, exit 134 after complete results; docs/fmus.md, "Teardown").  A signal after
     :func:`main` (while cleaning up) is ignored: the outputs are complete.
     """
-    code = main(restore_signals=False)
+    code = main(restore_signals=False, early_signals=early_signals)
     from .engine import archive
     archive.cleanup()   # this process's extraction folders (the content-addressed cache stays)
     for stream in (sys.stdout, sys.stderr):

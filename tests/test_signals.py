@@ -68,6 +68,44 @@ def test_signal_during_imports(inputs, tmp_path):
         assert (d / "r.csv").read_text() == EARLIER and not (d / "s.json").exists() and not _temps(d)
 
 
+def test_signal_while_the_cli_module_loads(inputs, tmp_path):
+    """Before main() installs its handlers (while heactv.system.cli and its imports load), the
+    console script's first module (heactv.system.entry) notes the signal: one line, 128 + N, no
+    traceback, nothing written."""
+    base, _, _ = inputs
+    procs = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        d = tmp_path / sig.name
+        d.mkdir()
+        (d / "r.csv").write_text(EARLIER)
+        marker = d / "loading"
+        hook = f"""
+import sys, time
+class _Hook:
+    hit = False
+    def find_spec(self, name, path=None, target=None):
+        if _Hook.hit or name != "heactv.system.engine.console":
+            return None
+        _Hook.hit = True
+        assert "heactv.system.cli" in sys.modules and "heactv.system.entry" in sys.modules
+        open({str(marker)!r}, "w").close()
+        deadline = time.monotonic() + 60
+        while not sys.modules["heactv.system.entry"]._EARLY and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return None
+sys.meta_path.insert(0, _Hook())
+"""
+        procs[sig] = (spawn(["run", base, "--out", d / "r.csv", "--quiet"], prelude=hook), d, marker)
+    for sig, (proc, d, marker) in procs.items():
+        wait_for(marker.exists, proc, what="the CLI's import")
+        proc.send_signal(sig)
+    for sig, (proc, d, _) in procs.items():
+        code, _, lines = _finish(proc)
+        assert code == 128 + sig, (sig, code, lines)
+        assert lines == [f"heactv: interrupted ({sig.name})"], lines
+        assert (d / "r.csv").read_text() == EARLIER and not _temps(d)
+
+
 def test_signals_at_instantiation_stepping_and_writing(inputs, tmp_path):
     """Three children at once: SIGINT while an FMU is being instantiated (the run stops at its
     first communication point: one row, status "interrupted"); SIGHUP while stepping with an
@@ -149,6 +187,30 @@ def _spec(path: Path, system: Path, n: int, stop: float) -> Path:
                     f'[parameters."vehicle.W"]\nvalues = [{values}]\n[outputs]\nsummary = ["distance_m"]\n'
                     f'columns = ["max:vehicle.z"]\n')
     return path
+
+
+def test_handlers_are_back_right_after_an_fmu_sets_them(inputs, tmp_path):
+    """The plenum FMU sets SIGINT/SIGTERM/SIGHUP to "ignore" when it is instantiated; the master's
+    hook after each instantiation puts ours back, so SIGINT while a later FMU (the controller)
+    is being instantiated still interrupts the run at its first communication point."""
+    base, long, fmu = inputs
+    d = tmp_path / "later"
+    d.mkdir()
+    ignoring = plenum_variant(fmu, d / "ignoring.fmu", script=lambda t: t + (
+        "\n\nimport signal as _signal\n"
+        "for _s in (_signal.SIGINT, _signal.SIGTERM, _signal.SIGHUP):\n"
+        "    _signal.signal(_s, _signal.SIG_IGN)\n"))
+    marker = d / "instantiating"
+    proc = spawn(["run", long, "--stop-time", "1000", "--replace", f"plenum={ignoring}", "--out", d / "r.csv",
+                  "--summary-json", d / "s.json", "--quiet"],
+                 prelude=import_hook("controller_fmu_", marker, wait_for_signal=True))
+    wait_for(marker.exists, proc, what="the controller FMU's instantiation")
+    proc.send_signal(signal.SIGINT)
+    code, _, lines = _finish(proc)
+    assert code == 130, (code, lines)
+    assert len(lines) == 1 and lines[0].startswith("heactv: interrupted (SIGINT) at t=0"), lines
+    assert json.loads((d / "s.json").read_text())["status"] == "interrupted"
+    assert data_lines(d / "r.csv") == 1
 
 
 def test_sweeps_keep_finished_runs_and_resume(inputs, tmp_path):

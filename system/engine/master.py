@@ -155,7 +155,7 @@ class Master:
     stop_condition : str, StopCondition or callable(t, values) -> bool, optional
         Stop before ``stop_time`` when true, e.g. ``"vehicle.x >= 50"``.
     progress : callable(t, start, stop), optional
-        Called after each step.
+        Called after each step, and with ``t = start`` right after each FMU is instantiated.
     realtime : float, optional
         Pace the run to the wall clock (simulated seconds per wall second; 1: real time) for
         hardware- and human-in-the-loop use; ``result.realtime`` counts the overruns.
@@ -209,7 +209,8 @@ class Master:
         self.iterate_loops = iterate_loops
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
-        self.record_names = list(record) if record is not None else None
+        # a name given twice is one column
+        self.record_names = list(dict.fromkeys(record)) if record is not None else None
         self.out = Path(out) if out is not None else None
         self.flush_every = flush_every
         self.keep_in_memory = keep_in_memory
@@ -320,12 +321,16 @@ class Master:
         if isolated:
             from .isolation import IsolatedInstance
             return IsolatedInstance(self.fmus[name], name, fmi_log=self.fmi_log, timeout=self.step_timeout)
-        return Instance(self.fmus[name], name, fmi_log=self.fmi_log)
+        return Instance.acquire(self.fmus[name], name, fmi_log=self.fmi_log)
 
     def _instantiate(self) -> None:
         for name in self.names:
             inst = self._new_instance(name)
             self.instances[name] = inst
+            if self.progress is not None:
+                # the caller's hook right after each instantiation too: an FMU may change the
+                # process's state there (the CLI puts back its signal handlers in this hook)
+                self.progress(self.start, self.start, self.stop)
             self.result.dostep_time_s[name] = 0.0
             self.result.dosteps[name] = 0
         self.acc: dict[tuple[str, str], _Accessor] = {}
@@ -816,14 +821,21 @@ class Master:
         return gather(outs) if gather is not None else None
 
     def _free(self) -> None:
-        """fmi2Terminate when possible, then fmi2FreeInstance; never unload the library."""
+        """fmi2Terminate when possible, then fmi2Reset into the instance pool (fmi2FreeInstance
+        after a failure); never unload the library."""
         for name, inst in self.instances.items():
+            terminated = False
             try:
                 if self.result.status in ("completed", "stopped", "interrupted"):
                     inst.terminate()
+                    terminated = True
             except Exception:
                 pass
-            inst.free()
+            # a terminated instance is reset for the next run of this FMU (Instance.release)
+            if terminated:
+                inst.release()
+            else:
+                inst.free()
         self.instances = {}
 
 
