@@ -79,9 +79,10 @@ class ElectricalParams(Parameters):
                                  low=0.0, low_open=True, doc="continuous rating of one track motor")
     tau_motor_rated: float = param(2.94, "N.m", "P1/P2: 0.50 kW @ 2.94 N m", low=0.0, low_open=True,
                                    doc="rated torque of one track motor")
-    overload: float = param(1.5, "1", "assumption: brushed DC motors take 1.5x rated current for minutes "
-                            "(a common 1-5 min rating; the steady drive needs ~1.3x, issue 16), with the "
-                            "chopper limiting the current above it", low=1.0, high=5.0,
+    overload: float = param(2.5, "1", "assumption: brushed DC traction motors take 2-3x rated current for the "
+                            "seconds of a start (2.5x; the default run's start peaks at 2.2x, its steady drive "
+                            "needs < 1x), with the chopper limiting the current above it; docs/models/electrical.md "
+                            "on why 1.5x destabilises Jacobi coupling", low=1.0, high=5.0,
                             doc="current limit of each track-motor chopper as a multiple of the rated current")
 
     def validate(self) -> None:

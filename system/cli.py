@@ -473,9 +473,7 @@ def _run_system(system, args, out: Path | None, progress: bool, record=None):
                          step_timeout=getattr(args, "step_timeout", None),
                          realtime=getattr(args, "realtime", None),
                          # the rows go to the CSV; in memory only what the summary reads
-                         memory_columns=sorted(summary_columns()),
-                         # (until make_master passes the experiment's extrapolation itself)
-                         master_options={"extrapolation": experiment.extrapolation})
+                         memory_columns=sorted(summary_columns()))
     return make_master(system, experiment, options)
 
 

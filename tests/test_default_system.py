@@ -111,7 +111,8 @@ def test_estimator_timing_follows_the_algorithm(system):
     built): one step and 2 under every algorithm; a value the user sets afterwards is kept."""
     est = system.components["estimator"].parameters
     assert system.experiment.algorithm == "gauss-seidel"
-    assert est["input_delay"] == SCENARIO["step_s"] and est["sinkage_model"] == 3 and est["fan_cmd_lag"] == 2
+    assert est["input_delay"] == SCENARIO["step_s"] and est["sinkage_model"] == SCENARIO["estimation"]["sinkage_model"]
+    assert est["fan_cmd_lag"] == 2
     j = default_system(algorithm="jacobi", step=0.005)
     assert j.experiment.algorithm == "jacobi" and j.experiment.step == 0.005
     assert j.components["estimator"].parameters["input_delay"] == 0.005

@@ -80,7 +80,7 @@ def test_soc_is_charge_integral_default_battery():
                                         (0.25, (10.0, 100.0, 1000.0, 800.0)),  # engine on, net discharge
                                         (0.25, (0.0, 0.0, 300.0, 0.0))])       # engine charges the pack
 def test_energy_balance_closes(soc0, loads):
-    par = ElectricalParams(soc0=soc0)
+    par = ElectricalParams(soc0=soc0, overload=1.5)
     model = Electrical(par)
     T = 60.0
     times, inputs, y = _series(model, lambda t: list(loads), T, 0.01)
@@ -90,7 +90,9 @@ def test_energy_balance_closes(soc0, loads):
     chem = par.capacity_C * (v0 * (s0 - sT) + (v1 - v0) * (s0 ** 2 - sT ** 2) / 2.0)
     chem_quad = simpson(y["v_oc"] * y["i_batt"], x=times)
     # Simpson over the 36 ms motor transient, sampled at 10 ms, and RK4 at the model's
-    # max_step (10 ms: measured 1.07e-6 in the engine-on case, 0.4e-6 at 5 ms)
+    # max_step (10 ms: measured 1.07e-6 in the engine-on case, 0.4e-6 at 5 ms), with the current
+    # limit at 1.5x rated, where the 10 V step's transient was measured (at 2.5x its larger
+    # current gives 3-4e-6)
     assert chem == pytest.approx(chem_quad, rel=2e-6)
     # losses R0 i^2 + v_rc i = (v_oc - v_bus) i
     losses = simpson((y["v_oc"] - y["v_bus"]) * y["i_batt"], x=times)
@@ -128,16 +130,17 @@ def test_bus_equations_hold():
 
 
 def test_track_motor_current_limit_from_the_rating():
-    """i_max = overload x tau_rated / K_t (0.5 kW @ 2.94 N m, P1/P2): 45.2 A rated, 67.8 A at 1.5x."""
+    """i_max = overload x tau_rated / K_t (0.5 kW @ 2.94 N m, P1/P2): 45.2 A rated, 113 A at 2.5x."""
     par = ElectricalParams()
+    assert par.overload == 2.5
     assert par.i_motor_rated == pytest.approx(2.94 / 0.065, rel=1e-15)
-    assert par.i_motor_max == pytest.approx(1.5 * 2.94 / 0.065, rel=1e-15)
+    assert par.i_motor_max == pytest.approx(2.5 * 2.94 / 0.065, rel=1e-15)
     model = Electrical(par)
     for omega in (0.0, 5.0, 20.0):
         for cmd in (12.0, 30.0):
             y = model.output_dict(0.0, np.array([0.9, 0.0, omega, 0.0, 0.0, 0.0]), np.array([cmd, 0.0, 0.0, 0.0]))
             assert y["i_motor"] == pytest.approx(par.i_motor_max, rel=1e-12)
-            assert y["tau_motor"] == pytest.approx(1.5 * 2.94, rel=1e-12)
+            assert y["tau_motor"] == pytest.approx(2.5 * 2.94, rel=1e-12)
     # a stronger overload factor lets more current through
     y = Electrical(ElectricalParams(overload=3.0)).output_dict(
         0.0, np.array([0.9, 0.0, 0.0, 0.0, 0.0, 0.0]), np.array([12.0, 0.0, 0.0, 0.0]))

@@ -242,7 +242,7 @@ class Master:
         self.output_sampling = output_sampling
         from .algorithms import EXTRAPOLATIONS
         if extrapolation is None:
-            extrapolation = getattr(system.experiment, "extrapolation", "none")
+            extrapolation = system.experiment.extrapolation
         if extrapolation not in EXTRAPOLATIONS:
             raise UsageError(f"extrapolation must be one of {', '.join(EXTRAPOLATIONS)}, got {extrapolation!r}")
         #: input extrapolation of the coupling signals (docs/master.md, "Higher-order coupling")

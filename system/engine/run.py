@@ -106,7 +106,7 @@ def make_master(system: System, experiment: Experiment | None = None, options: R
                   fmi_log=opt.fmi_log, isolate=opt.isolate, step_timeout=opt.step_timeout,
                   realtime=opt.realtime, memory_columns=opt.memory_columns,
                   max_iterations=opt.max_iterations, flush_every=opt.flush_every,
-                  output_sampling=ex.output_sampling, **opt.master_options)
+                  output_sampling=ex.output_sampling, extrapolation=ex.extrapolation, **opt.master_options)
     if ex.algorithm == "adaptive":
         from .adaptive import AdaptiveMaster
         if ex.tolerance is None:
