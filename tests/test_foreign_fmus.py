@@ -264,13 +264,18 @@ def test_first_order_alone_from_an_ssp_matches_the_closed_form(c_fmus, tmp_path)
 
 @pytest.fixture(scope="module")
 def scenario_runs(c_fmus, tmp_path_factory):
-    """``heactv run --replace`` and ``heactv compare --replace`` with the C propeller, side by
-    side (each is one process: two cores)."""
+    """``heactv run --replace`` and ``heactv compare --replace`` with the C propeller on the default
+    system exported with the drag-following propeller rule, side by side (each is one process:
+    two cores)."""
     d = tmp_path_factory.mktemp("scenario")
     replace = f"propeller={c_fmus['propeller_c']}"
-    run = heactv_popen("run", "--replace", replace, "--out", "run.csv", "--summary-json", "run.json",
+    # the drag-following propeller rule (prop_mode 1), so that the propeller pushes the whole run
+    # (the default rule commands it only as the slip nears its limit: a few newtons here)
+    export = heactv("export-ssp", "--set", "controller.prop_mode=1", "--out", str(d / "drag.ssp"))
+    assert export.returncode == 0, export.stderr
+    run = heactv_popen("run", "drag.ssp", "--replace", replace, "--out", "run.csv", "--summary-json", "run.json",
                        "--quiet", cwd=d)
-    compare = heactv_popen("compare", "--replace", replace, "--out", "compare", cwd=d)
+    compare = heactv_popen("compare", "drag.ssp", "--replace", replace, "--out", "compare", cwd=d)
     results = {}
     for name, p in (("run", run), ("compare", compare)):
         out, err = p.communicate(timeout=600)

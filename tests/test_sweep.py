@@ -22,7 +22,7 @@ def _spec(**sweep):
     return {"sweep": {"stop_time": 1.0, "step": 0.01, "stop_condition": "none", **sweep},
             "parameters": {"vehicle.W": {"values": [3000.0, -5.0, 3433.5, 4000.0]}},
             "outputs": {"summary": ["distance_m", "max_sinkage_m", "mean_slip"],
-                        "columns": ["final:vehicle.v", "max:vehicle.z", "mean:plenum.p_cushion"]}}
+                        "columns": ["final:vehicle.v", "final:vehicle.z", "mean:plenum.p_cushion"]}}
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +46,8 @@ def test_cluster_equals_serial_bit_for_bit(sweeps):
                 f"run {a['run_id']}: {k}: serial {a[k]!r} != cluster {b[k]!r}"
     ok = [r for r in serial if r["status"] == "completed"]
     assert len(ok) == 3
-    # the heavier vehicle sinks deeper
-    assert ok[2]["max:vehicle.z"] > ok[0]["max:vehicle.z"]
+    # the heavier vehicle sinks deeper (after 1 s: every run starts at the default static sinkage z0)
+    assert ok[2]["final:vehicle.z"] > ok[0]["final:vehicle.z"]
 
 
 def test_failed_run_reported_with_its_parameters(sweeps):
@@ -94,7 +94,7 @@ def test_table_parquet_and_csv(sweeps, tmp_path):
     pq_path, csv_path = write_table(serial, tmp_path)
     t = pq.read_table(pq_path).to_pylist()
     assert len(t) == 4
-    assert t[2]["max:vehicle.z"] == serial[2]["max:vehicle.z"]
+    assert t[2]["final:vehicle.z"] == serial[2]["final:vehicle.z"]
     assert t[1]["status"] == "failed" and t[1]["distance_m"] is None
     lines = csv_path.read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("run_id,vehicle.W,")

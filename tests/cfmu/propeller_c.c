@@ -4,7 +4,8 @@
  *
  * Physics: a pusher propeller on a one-quadrant DC drive (an ESC that only drives).
  *
- *   motor:  V_m = clip(voltage_cmd, 0, v_max),  i = max((V_m - K_e omega) / R_a, 0)
+ *   motor:  V_m = clip(voltage_cmd, 0, v_max),  i = (V_m - K_e omega) / R_a; above i_max the
+ *           ESC limits the current (i = i_max at V_m = K_e omega + R_a i_max), else i = max(i, 0)
  *   aero:   T = k_T w^2  (w = max(omega, 0)),   actuator-disc momentum theory with the
  *           axial inflow V = v_air:  T = 2 rho A (V + v_i) v_i, so
  *           v_i = -V/2 + sqrt(V^2/4 + T / (2 rho A)),   A = pi D^2 / 4
@@ -33,7 +34,7 @@ static double min_of(double a, double b) { return b < a ? b : a; }
 
 /* the parameters, by name, from the variable values */
 typedef struct {
-    double D, FM, k_T, J, R_a, K_e, b, rho, v_max;
+    double D, FM, k_T, J, R_a, K_e, b, rho, v_max, i_max;
 } Params;
 
 static Params params_of(const ModelData *m)
@@ -48,6 +49,7 @@ static Params params_of(const ModelData *m)
     p.b = m->r[VR_b];
     p.rho = m->r[VR_rho];
     p.v_max = m->r[VR_v_max];
+    p.i_max = m->r[VR_i_max];
     return p;
 }
 
@@ -62,7 +64,14 @@ static Operating operating_point(const Params *p, double omega, double voltage_c
     Operating o;
     /* the ESC regulates the motor voltage to the command, at most v_max; one quadrant */
     o.v_m = min_of(max_of(voltage_cmd, 0.0), p->v_max);
-    o.i = max_of((o.v_m - p->K_e * omega) / p->R_a, 0.0);
+    o.i = (o.v_m - p->K_e * omega) / p->R_a;
+    if (o.i > p->i_max) {
+        /* current limit: the ESC lowers its output voltage to K_e omega + R_a i_max */
+        o.v_m = p->K_e * omega + p->R_a * p->i_max;
+        o.i = p->i_max;
+    } else {
+        o.i = max_of(o.i, 0.0);
+    }
     /* thrust and momentum theory */
     const double w = max_of(omega, 0.0);
     const double area = PI * (p->D * p->D) / 4.0;
@@ -93,6 +102,7 @@ int model_check_parameters(const ModelData *m, char *why, size_t n)
         {VR_R_a, "R_a", " Ohm", 0.0, INFINITY, 1}, {VR_K_e, "K_e", " V.s/rad", 0.0, INFINITY, 1},
         {VR_b, "b", " N.m.s/rad", 0.0, INFINITY, 0}, {VR_rho, "rho", " kg/m3", 0.0, INFINITY, 1},
         {VR_v_max, "v_max", " V", 0.0, INFINITY, 1}, {VR_omega0, "omega0", " rad/s", 0.0, INFINITY, 0},
+        {VR_i_max, "i_max", " A", 0.0, INFINITY, 1},
     };
     for (size_t k = 0; k < sizeof ranges / sizeof ranges[0]; k++) {
         const double v = m->r[ranges[k].vr];
