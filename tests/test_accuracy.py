@@ -34,12 +34,21 @@ def test_fast_study_error_decreases_with_the_step(fast):
     for alg in A.ALGORITHMS:
         for q in ("vehicle.z", "plenum.p_cushion"):
             p = fast["orders"][alg][q]["max_abs"]
+            if alg == "jacobi" and q == "plenum.p_cushion":
+                # Jacobi's pressure error at 2 ms is the plenum's own integration floor (~0.4 Pa at
+                # t = 0.14 s, its step control at 7e-3 (1 Pa + |p|), the same at 2 and 5 ms): the
+                # coupling's order is read above it, from 5 ms on
+                e = [fast["runs"][alg][f"{h:g}"]["errors"][q]["max_abs"] for h in steps]
+                assert e[0] < 1.0, e
+                p = A.observed_order(steps[1:], e[1:])
             assert 0.8 <= p <= 1.3, f"{alg} {q}: observed order {p:.2f}"
     p = fast["orders"]["gauss-seidel"]["vehicle.v"]["max_abs"]
     assert 0.8 <= p <= 1.3, p
-    # at 2 ms the co-simulation is close to the reference (the speed ramps to ~0.5 m/s in 1 s)
+    # at 2 ms the co-simulation is close to the reference (the speed ramps to ~0.5 m/s in 1 s; the
+    # sinkage falls from 86 mm as the cushion inflates and the plate leaves the ground, issue 16:
+    # 0.15 mm at t = 0.14 s, 0.2 % of it)
     e2 = fast["runs"]["jacobi"]["0.002"]["errors"]
-    assert e2["vehicle.v"]["max_abs"] < 2e-3 and e2["vehicle.z"]["max_abs"] < 2e-5
+    assert e2["vehicle.v"]["max_abs"] < 2e-3 and e2["vehicle.z"]["max_abs"] < 3e-4
 
 
 def test_doc_table_is_the_generated_one():

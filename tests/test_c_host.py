@@ -47,14 +47,17 @@ OUR_FMUS = ("vehicle", "terrain", "plenum", "plenum_qs", "propeller", "electrica
             "sensors", "estimator")
 
 #: fixed inputs: the default scenario's operating point at t = 5 s (vehicle.x = 6.15 m,
-#: v = 2.51 m/s, z = 65 mm), rounded; parameters stay at their defaults
+#: v = 2.51 m/s, z = 65 mm), rounded, with issue 16's plate-contact inputs (the plate 12 mm
+#: below the undisturbed surface, on Sarawak); parameters stay at their defaults
 INPUTS: dict[str, dict[str, float]] = {
     "vehicle": {"F_traction": 550.7, "R_motion": 481.9, "T_prop": 103.7, "F_support": 2466.1,
-                "F_lift": 967.1, "omega_sprocket": 25.28},
+                "F_lift": 967.1, "omega_sprocket": 25.28, "F_plate_soil": 120.0},
     "terrain": {"x": 6.15, "z": 0.065, "z_dot": -0.0014, "slip": 0.0079, "v": 2.508,
-                "F_cushion": 967.1, "v_track": 2.528},
-    "plenum": {"fan_speed_cmd": 231.3, "plate_gap": -0.0029, "plate_gap_rate": 0.0022},
-    "plenum_qs": {"fan_speed_cmd": 231.3, "plate_gap": -0.0029, "plate_gap_rate": 0.0022},
+                "F_cushion": 967.1, "v_track": 2.528, "plate_clearance": -0.012},
+    "plenum": {"fan_speed_cmd": 231.3, "plate_gap": -0.0029, "plate_gap_rate": 0.0022,
+               "ground_k_p": 59650.0, "ground_m_m": 7420.0},
+    "plenum_qs": {"fan_speed_cmd": 231.3, "plate_gap": -0.0029, "plate_gap_rate": 0.0022,
+                  "ground_k_p": 59650.0, "ground_m_m": 7420.0},
     "propeller": {"voltage_cmd": 12.48, "v_air": 2.508},
     "electrical": {"track_voltage_cmd": 11.55, "F_traction": 550.7, "P_fan_electric": 1022.5,
                    "P_prop_electric": 1312.4},

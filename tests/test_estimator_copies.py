@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from heactv.components.plenum import PlenumParams
+
 from heactv.components.estimator import plant_copies
 from heactv.system.vehicle.copies import estimator_copies, follow_plant
 from heactv.system.vehicle.scenario import default_system
@@ -42,14 +44,14 @@ def test_a_set_on_the_plant_moves_the_copy(system):
     est = system.components["estimator"].parameters
     assert (est["W"], est["plenum_Q_max"], est["plenum_dp_max"]) == (2450.0, 0.5, 4000.0)
     assert notes == ["estimator.W = 2450.0 (was 3433.5), following --set vehicle.W",
-                     "estimator.plenum_Q_max = 0.5 (was 0.8), following --set plenum.Q_max"]
+                     f"estimator.plenum_Q_max = 0.5 (was {PlenumParams().Q_max!r}), following --set plenum.Q_max"]
 
 
 def test_a_replaced_fmu_gives_its_values(system):
     system.components["plenum"].parameters.pop("Q_max", None)
     system.components["estimator"].parameters["plenum_Q_max"] = 0.123   # stale
     notes = follow_plant(system, replaced=["plenum"])
-    assert system.components["estimator"].parameters["plenum_Q_max"] == 0.8   # the FMU's start value
+    assert system.components["estimator"].parameters["plenum_Q_max"] == PlenumParams().Q_max  # the FMU's start value
     assert any("plenum_Q_max" in n and "the FMU that replaces plenum" in n for n in notes)
 
 

@@ -104,11 +104,11 @@ def test_isolated_run_is_bit_identical(test_fmus, algorithm, sampling, isolate):
     s = oscillator_system(test_fmus, stop=1.0, step=0.01)
     ex = s.experiment.replace(algorithm=algorithm, output_sampling=sampling)
     ref = run(s, ex, RunOptions())
-    seen = []
+    seen = set()
 
     def progress(t, start, stop):
-        if not seen:
-            seen.extend(p.pid for p in _children())
+        # called after each instantiation too (only the children made so far) and every step
+        seen.update(p.pid for p in _children())
 
     iso = run(s, ex, RunOptions(isolate=isolate, step_timeout=30.0, progress=progress))
     assert len(seen) == (2 if isolate == "all" else 1), "the isolated FMUs must run in child processes"

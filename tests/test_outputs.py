@@ -145,7 +145,8 @@ def test_memory_keeps_only_what_the_summary_needs(inputs):
     system = read_ssp(base)
     full = run(system.copy(), system.experiment.replace(stop_time=0.05))
     cols = cli.summary_columns()
-    assert {"time", "vehicle.x", "electrical.soc"} <= cols and len(cols) <= 12
+    # a small part of the ~110 columns (14 with issue 16's energy split)
+    assert {"time", "vehicle.x", "electrical.soc"} <= cols and len(cols) <= len(full.columns) / 5
     small = run(system.copy(), system.experiment.replace(stop_time=0.05), memory_columns=sorted(cols))
     assert set(small.kept_columns()) == cols & set(small.columns)
     assert len(small.columns) > 3 * len(small.kept_columns())

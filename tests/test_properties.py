@@ -96,7 +96,7 @@ from heactv.components.plenum import Plenum  # noqa: E402
 def test_plenum_pressure_never_negative(fan_cmd, gap, gap_rate, p0):
     model = Plenum()
     x = np.array([p0, 0.0])
-    u = np.array([fan_cmd, gap, gap_rate])
+    u = np.array([fan_cmd, gap, gap_rate, 0.0, 0.0])  # rigid ground under the cushion
     for k in range(20):
         x = model.advance(k * 0.01, 0.01, x, u)
         y = model.output_dict((k + 1) * 0.01, x, u)
