@@ -107,9 +107,10 @@ SARAWAK_PHI_6_3 = SoilParams(phi=6.3)
 #: Sepang moderate peat, P2 Table 1; bearing capacity 12 kN/m2 (P1/P2 text)
 SEPANG = SoilParams(k_p=119650.0, m_m=14420.0, c=780.0, phi=12.64, K_w=0.00635,
                     bearing_capacity=12000.0)
-#: P1 Table 1 k_p, m_m; P1 gives no shear data, so c, phi, K_w are Sepang's (P2 Table 1);
-#: bearing capacity 7.7 kN/m2 (P1 text, the terrain P1 studies)
-P1_SOIL = SoilParams(k_p=171540.0, m_m=13590.0, c=780.0, phi=12.64, K_w=0.00635,
+#: P1 Table 1 k_p, m_m; P1 gives no shear data and studies Sarawak ("the study has been focused
+#: based on the bearing capacity of the peat swamps in Sarawak"), so c, phi, K_w are Sarawak's
+#: (P2 Table 1; phi as printed, 20 deg) and the bearing capacity is 7.7 kN/m2 (P1 text)
+P1_SOIL = SoilParams(k_p=171540.0, m_m=13590.0, c=SARAWAK.c, phi=SARAWAK.phi, K_w=SARAWAK.K_w,
                      bearing_capacity=7700.0)
 
 

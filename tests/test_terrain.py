@@ -158,6 +158,8 @@ def test_presets():
         (119650.0, 14420.0, 780.0, 12.64, 0.00635)
     assert T.SARAWAK_PHI_6_3.phi == 6.3 and T.SARAWAK.phi == 20.0
     assert (T.P1_SOIL.k_p, T.P1_SOIL.m_m) == (171540.0, 13590.0)
+    # P1 studies Sarawak and gives no shear data: Sarawak's (P2 Table 1), not Sepang's
+    assert (T.P1_SOIL.c, T.P1_SOIL.phi, T.P1_SOIL.K_w) == (T.SARAWAK.c, T.SARAWAK.phi, T.SARAWAK.K_w)
 
 
 # ----------------------------------------------------------------------------- component

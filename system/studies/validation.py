@@ -69,10 +69,9 @@ def _soil(base: ter.SoilParams, **changes) -> ter.SoilParams:
     return dataclasses.replace(base, **changes)
 
 
-#: P1's terrain: P1 Table 1 k_p, m_m (P1's own values); P1 gives no shear data and studies
-#: Sarawak (bearing capacity 7.7 kPa, P1 text), so c, phi, K_w are Sarawak's (P2 Table 1)
-P1_SARAWAK = _soil(ter.P1_SOIL, c=ter.SARAWAK.c, phi=ter.SARAWAK.phi, K_w=ter.SARAWAK.K_w,
-                   bearing_capacity=ter.SARAWAK.bearing_capacity)
+#: P1's terrain (terrain.P1_SOIL): P1 Table 1 k_p, m_m (P1's own values); P1 gives no shear data and
+#: studies Sarawak (bearing capacity 7.7 kPa, P1 text), so c, phi, K_w are Sarawak's (P2 Table 1)
+P1_SARAWAK = ter.P1_SOIL
 PHI_6_3 = ter.SARAWAK_PHI_6_3.phi
 #: the parameter sets (one per terrain reading, never tuned per claim)
 TERRAINS: dict[str, ter.SoilParams] = {
@@ -1241,8 +1240,7 @@ to a per-claim choice, the verdict counts with one reading held for every claim:
 
 P1's claims use P1's terrain, Sarawak (P1: "the study has been focused based on the bearing capacity
 of the peat swamps in Sarawak"): P1 Table 1's own k_p and m_m, with Sarawak's c, phi and K_w from
-P2 Table 1, since P1 gives no shear data.  (The component preset `P1_SOIL` carries Sepang's shear
-data; this study does not use it.)  P1's two claims that come from the co-simulation (sinkage, track
+P2 Table 1, since P1 gives no shear data (the component preset `P1_SOIL`).  P1's two claims that come from the co-simulation (sinkage, track
 pressure) and all of P2's use the default system's `sarawak`; P2's claim on moderate peat uses
 `sepang`.  Vehicle, cushion, propeller and battery: the component defaults (docs/models/*.md).
 
