@@ -49,6 +49,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from ..engine.errors import UsageError
 from ..engine.algorithms import SteppingAlgorithm
 from ..engine.master import Master
@@ -59,13 +61,13 @@ __all__ = ["run_bench", "machine_info", "KEYS"]
 
 KEYS = ("master_overhead_ratio", "libcosim_speed_ratio", "realtime_factor", "cosim_vs_monolithic_ratio",
         "estimator_step_us", "sweep_speedup_2_workers", "isolated_call_us", "startup_s", "gs_logic_ratio",
-        "jacobi_logic_ratio", "libcosim_whole_process_ratio")
-#: the targets of the issue "Speed" (docs/performance.md); adaptive_wall_ratio is not measured yet
+        "jacobi_logic_ratio", "libcosim_whole_process_ratio", "adaptive_wall_ratio")
+#: the targets of the issue "Speed" (docs/performance.md)
 TARGETS = {"realtime_factor": (">=", 25.0), "startup_s": ("<=", 0.6), "estimator_step_us": ("<=", 150.0),
            "gs_logic_ratio": ("<=", 1.10), "jacobi_logic_ratio": ("<=", 1.10),
            "libcosim_whole_process_ratio": (">=", 2.0),
            "sweep_speedup_2_workers": (">=", 1.8), "master_overhead_ratio": ("<=", 1.25),
-           "libcosim_speed_ratio": (">=", 1.5)}
+           "libcosim_speed_ratio": (">=", 1.5), "adaptive_wall_ratio": ("<=", 0.6)}
 
 
 def machine_info() -> dict[str, Any]:
@@ -629,6 +631,61 @@ def bench_sweep(n_runs: int, stop_time: float) -> dict[str, Any]:
             "sweep_runs": n_runs, "sweep_run_stop_time_s": stop_time}
 
 
+#: the error-controlled step's candidates (tolerance of AdaptiveMaster's extrapolation estimate)
+ADAPTIVE_TOLERANCES = (1.0, 0.3, 0.1, 0.03)
+#: the outputs whose largest deviation from the reference is "the error" of a run
+ADAPTIVE_ERROR_VARIABLES = ("vehicle.v", "vehicle.z", "plenum.p_cushion")
+
+
+def bench_adaptive(system, horizon: float, tolerances: tuple[float, ...] = ADAPTIVE_TOLERANCES,
+                   variables: tuple[str, ...] = ADAPTIVE_ERROR_VARIABLES) -> dict[str, Any]:
+    """``adaptive_wall_ratio``: the error-controlled step's wall time at the fixed step's error / the
+    fixed step's wall time.
+
+    The fixed step is the system's own experiment (its algorithm at its step); the reference the
+    same algorithm at a tenth of the step.  The error of a run is the largest relative deviation
+    from the reference on the fixed step's grid (linear interpolation of the adaptive run's
+    points), each variable scaled by its range in the reference.  Of the adaptive runs
+    (``AdaptiveMaster(estimate="extrapolation")``, one doStep an attempt) with an error at most the
+    fixed step's, the fastest is taken; None when none of the tolerances reaches that error.
+    """
+    from ..engine.run import RunOptions, make_master
+    ex = system.experiment.replace(stop_time=horizon)
+    ex.stop_condition = None
+    record = list(variables)
+
+    def timed(experiment, **master_options):
+        m = make_master(system, experiment, RunOptions(record=record, master_options=master_options))
+        t0 = time.perf_counter()
+        res = m.run()
+        wall = time.perf_counter() - t0
+        return res, wall
+
+    ref, _ = timed(ex.replace(step=ex.step / 10.0))
+    fixed, fixed_wall = timed(ex)
+    grid = np.asarray(fixed.column("time"), dtype=float)
+    t_ref = np.asarray(ref.column("time"), dtype=float)
+    scale = {v: max(float(np.ptp(np.asarray(ref.column(v), dtype=float))), 1e-12) for v in record}
+
+    def error(res) -> float:
+        t = np.asarray(res.column("time"), dtype=float)
+        return max(float(np.max(np.abs(np.interp(grid, t, np.asarray(res.column(v), dtype=float))
+                                       - np.interp(grid, t_ref, np.asarray(ref.column(v), dtype=float)))))
+                   / scale[v] for v in record)
+
+    e_fixed = error(fixed)
+    runs = []
+    for tol in tolerances:
+        res, wall = timed(ex.replace(algorithm="adaptive", tolerance=tol), estimate="extrapolation")
+        runs.append({"tolerance": tol, "error": error(res), "wall_s": wall, "steps": res.steps,
+                     "status": res.status})
+    ok = [r for r in runs if r["status"] == "completed" and r["error"] <= e_fixed]
+    best = min(ok, key=lambda r: r["wall_s"]) if ok else None
+    return {"adaptive_wall_ratio": None if best is None else best["wall_s"] / fixed_wall,
+            "adaptive_fixed_error": e_fixed, "adaptive_fixed_wall_s": fixed_wall, "adaptive_fixed_steps": fixed.steps,
+            "adaptive_runs": runs}
+
+
 def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     log = log or (lambda s: None)
     system = plain_system()
@@ -664,6 +721,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     out.update(bench_estimator(50 if quick else 2000))
     log("sweep ...")
     out.update(bench_sweep(4 if quick else 16, 0.1 if quick else 10.0))
+    log("adaptive step ...")
+    out.update(bench_adaptive(system, 0.5 if quick else 5.0, ADAPTIVE_TOLERANCES[:1] if quick else ADAPTIVE_TOLERANCES))
     out["gs_logic_ratio"] = out.get("master_logic_ratio_gauss_seidel")
     out["jacobi_logic_ratio"] = out.get("master_logic_ratio_consistent_jacobi")
     out["targets"] = {k: {"target": f"{op} {v:g}", "met": None if out.get(k) is None else
