@@ -289,8 +289,7 @@ def run_program(m: "Master", program: Sequence[FlatOp], outs: list[float], ins: 
                 if scattered is None:
                     ins[lo:hi] = got
                 else:
-                    for s, v in zip(scattered, got):
-                        ins[s] = v
+                    _scatter(ins, scattered, got)
             st = call(handle, vrs, n, vals)
             if st > 1:
                 inst.check_status(f"fmi2SetReal({', '.join(names)})", st, t1 if at_end else t)
@@ -307,8 +306,14 @@ def run_program(m: "Master", program: Sequence[FlatOp], outs: list[float], ins: 
             if scattered is None:
                 outs[lo:hi] = got
             else:
-                for s, v in zip(scattered, got):
-                    outs[s] = v
+                _scatter(outs, scattered, got)
+
+
+def _scatter(dst: list[float], slots: Sequence[int], values) -> None:
+    """``dst[slots[i]] = values[i]``: a port whose slots in a flat list are not contiguous (the
+    contiguous ones are one slice assignment, inline in the loop)."""
+    for s, v in zip(slots, values):
+        dst[s] = v
 
 
 def _set_extrapolated(inst, call, handle, vrs, n: int, vals, names, lo: int, hi: int, scattered, x: Extrapolated,
@@ -322,8 +327,7 @@ def _set_extrapolated(inst, call, handle, vrs, n: int, vals, names, lo: int, hi:
         if scattered is None:
             ins[lo:hi] = got
         else:
-            for s, v in zip(scattered, got):
-                ins[s] = v
+            _scatter(ins, scattered, got)
         st = call(handle, vrs, n, vals)
         if st > 1:
             inst.check_status(f"fmi2SetReal({', '.join(names)})", st, t)
