@@ -73,11 +73,15 @@ def traction_cap(p: "ControllerParams", z: float, p_cushion: float) -> float:
     measured cushion share; a soil reaction on a sunk plate is not measured and is left on the
     tracks, so the cap errs high by its tan(phi) share).
     """
-    L = track_contact_length(p, z)
+    return _cap_at(p, track_contact_length(p, z), p_cushion, math.tan(math.radians(p.phi)))
+
+
+def _cap_at(p: "ControllerParams", L: float, p_cushion: float, tan_phi: float) -> float:
+    """:func:`traction_cap` at the contact length ``L = L(z)`` with ``tan_phi = tan(phi)`` given."""
     # P1 Eq. 3: W_v(ac) = p'_o A_C; the tracks carry W_t = W - W_v(ac)
     W_t = max(p.W - p.A_C * max(p_cushion, 0.0), 0.0)
     # P1 Eq. 5 prefactor at the peak: (A_t c + W_t tan(phi)) f_max
-    return (2.0 * p.B * L * p.c + W_t * math.tan(math.radians(p.phi))) * F_PEAK
+    return (2.0 * p.B * L * p.c + W_t * tan_phi) * F_PEAK
 
 
 def _x_te(p: "ControllerParams") -> float:
@@ -280,11 +284,47 @@ class Controller(Subsystem):
         self.prop_area = math.pi * p.prop_D ** 2 / 4.0
         # armature drop per newton of traction: I = r F / (n N eta_g K_t), V = R_a I
         self.volts_per_N = p.R_a * p.r_sprocket / (p.n_motors * p.gear * p.eta_g * p.K_t)
+        # anti-windup divisors ki T_aw of the back-calculation
+        self._aw_v = p.ki_v * p.T_aw_v
+        self._aw_z = p.ki_z * p.T_aw_z
+        # the input-only terms of the laws for the last inputs (see _held)
+        self._held_key: tuple | None = None
+        self._held_val: tuple = ()
 
     def plant_slip_ref(self, z: float) -> tuple[float, float]:
         """(slip_ref, L) at sinkage z: i_ref = x_ref K_w / L(z) (P1 Eq. 5 peak moves with L)."""
         L = track_contact_length(self.params, z)
         return self.x_ref * self.params.K_w / L, L
+
+    def _held(self, u: np.ndarray) -> tuple[float, float, float, float, float, float]:
+        """The terms of the laws that depend on the inputs ``v, slip, z, p_cushion`` only:
+        ``(i_ref, L, F_cap, v_slip, z - z_ref, kp_z (z - z_ref))``.
+
+        The inputs are held over a step, so every Runge-Kutta stage and the outputs at its end
+        see the same values: they are computed once per distinct input (a pure function of the
+        inputs and the frozen parameters, so the result is the same as recomputing them)."""
+        key = (u[0], u[1], u[2], u[3])
+        if key == self._held_key:
+            return self._held_val
+        p = self.params
+        v, slip, z = u[0], u[1], float(u[2])
+        i_ref, L = self.plant_slip_ref(z)
+        # traction at the reference slip with the cushion's share of the load off the tracks:
+        # F_ref = F_max(z, p) f(x_ref) / f_max, and the armature drop of its current V_trac = R_a I
+        cap = _cap_at(p, L, float(u[3]), self.tan_phi)
+        v_trac = self.volts_per_N * cap * self.f_ref
+        # slip limiter: back-EMF at the sprocket speed that gives slip_ref at ground speed v,
+        # plus the resistive drop of the current that makes the traction F(i_ref),
+        # plus a proportional slip correction faded in with speed:
+        # V_l = K_e n v / (r (1 - i_ref)) + V_trac + w(v) k_slip (i_ref - i),  w = clip(v / v_slip_min, 0, 1)
+        w = min(max(v / p.v_slip_min, 0.0), 1.0)
+        v_slip = (self.emf_per_v * max(v, 0.0) / (1.0 - i_ref) + v_trac
+                  + w * p.k_slip * (i_ref - slip))
+        v_slip = max(v_slip, 0.0)
+        z_err = u[2] - p.z_ref
+        self._held_val = val = (i_ref, L, cap, v_slip, z_err, p.kp_z * z_err)
+        self._held_key = key
+        return val
 
     # -- the laws -------------------------------------------------------------------------
     def v_reference(self, t: float) -> float:
@@ -296,22 +336,12 @@ class Controller(Subsystem):
         p = self.params
         # the bus voltage acts through its sampled value (a state): no direct feedthrough,
         # so controller -> motors -> battery -> controller is no algebraic loop
-        v, slip, v_bus = u[0], u[1], max(float(x[2]), 0.0)
-        i_ref, _ = self.plant_slip_ref(float(u[2]))
-        # traction at the reference slip with the cushion's share of the load off the tracks:
-        # F_ref = F_max(z, p) f(x_ref) / f_max, and the armature drop of its current V_trac = R_a I
-        v_trac = self.volts_per_N * traction_cap(p, float(u[2]), float(u[3])) * self.f_ref
+        v_bus = max(float(x[2]), 0.0)
+        # the slip limiter's voltage V_l (input-only, see _held)
+        v_slip = self._held(u)[3]
         v_ref = self.v_reference(t)
         # speed PI: V_s = K_e n v_ref / r + kp (v_ref - v) + ki xi_v
-        v_speed = self.emf_per_v * v_ref + p.kp_v * (v_ref - v) + p.ki_v * x[0]
-        # slip limiter: back-EMF at the sprocket speed that gives slip_ref at ground speed v,
-        # plus the resistive drop of the current that makes the traction F(i_ref),
-        # plus a proportional slip correction faded in with speed:
-        # V_l = K_e n v / (r (1 - i_ref)) + V_trac + w(v) k_slip (i_ref - i),  w = clip(v / v_slip_min, 0, 1)
-        w = min(max(v / p.v_slip_min, 0.0), 1.0)
-        v_slip = (self.emf_per_v * max(v, 0.0) / (1.0 - i_ref) + v_trac
-                  + w * p.k_slip * (i_ref - slip))
-        v_slip = max(v_slip, 0.0)
+        v_speed = self.emf_per_v * v_ref + p.kp_v * (v_ref - u[0]) + p.ki_v * x[0]
         active = v_slip < v_speed
         v_unsat = min(v_speed, v_slip)
         v_cmd = min(max(v_unsat, 0.0), v_bus)
@@ -320,7 +350,7 @@ class Controller(Subsystem):
     def _fan(self, x: np.ndarray, u: np.ndarray):
         p = self.params
         # fan PI on the sinkage error: w_unsat = kp_z (z - z_ref) + ki_z xi_z
-        w_unsat = p.kp_z * (u[2] - p.z_ref) + p.ki_z * x[1]
+        w_unsat = self._held(u)[5] + p.ki_z * x[1]
         return w_unsat, min(max(w_unsat, 0.0), p.omega_fan_max)
 
     def prop_torque(self, w: float, thrust: float, v_air: float) -> float:
@@ -339,7 +369,7 @@ class Controller(Subsystem):
         if p.prop_mode == 0:
             # traction limit: thrust ramps from prop_slip_on i_ref to i_ref (faded in with speed as the
             # slip limiter): T = T_max w(v) clip((i - a i_ref) / ((1 - a) i_ref), 0, 1)
-            i_ref, _ = self.plant_slip_ref(float(u[2]))
+            i_ref = self._held(u)[0]
             a = p.prop_slip_on
             ramp = min(max((float(u[1]) - a * i_ref) / ((1.0 - a) * i_ref), 0.0), 1.0)
             w = min(max(float(u[0]) / p.v_slip_min, 0.0), 1.0)
@@ -361,12 +391,12 @@ class Controller(Subsystem):
         # back-calculation: xi_v' = (v_ref - v) + (V_cmd - V_speed) / (ki_v T_aw)
         dxi_v = (v_ref - u[0])
         if p.ki_v > 0.0:
-            dxi_v += (v_cmd - v_speed) / (p.ki_v * p.T_aw_v)
+            dxi_v += (v_cmd - v_speed) / self._aw_v
         w_unsat, w_cmd = self._fan(x, u)
         # xi_z' = (z - z_ref) + (w_cmd - w_unsat) / (ki_z T_aw)
-        dxi_z = (u[2] - p.z_ref)
+        dxi_z = self._held(u)[4]
         if p.ki_z > 0.0:
-            dxi_z += (w_cmd - w_unsat) / (p.ki_z * p.T_aw_z)
+            dxi_z += (w_cmd - w_unsat) / self._aw_z
         return np.array([dxi_v, dxi_z, 0.0])
 
     def update_discrete(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -379,7 +409,5 @@ class Controller(Subsystem):
         v_ref, _, v_cmd, active = self._track(t, x, u)
         _, w_cmd = self._fan(x, u)
         thrust, v_prop = self._prop(x, u)
-        z, pc = float(u[2]), float(u[3])
-        i_ref, L = self.plant_slip_ref(z)
-        return np.array([v_cmd, w_cmd, v_prop, v_ref, i_ref, float(active), thrust,
-                         traction_cap(self.params, z, pc), L])
+        i_ref, L, cap = self._held(u)[:3]
+        return np.array([v_cmd, w_cmd, v_prop, v_ref, i_ref, float(active), thrust, cap, L])

@@ -216,6 +216,22 @@ class Electrical(Subsystem):
     max_step = 1e-2
     scalar_state = True  # derivatives index x and u element-wise
 
+    #: the names of :meth:`bus`'s values, in the order of the internal tuple
+    _BUS_VALUES = ("v_oc", "v_bus", "i", "v_m", "i_m", "tau", "P_charge", "P_track", "flat")
+
+    def __init__(self, params: ElectricalParams | None = None):
+        super().__init__(params)
+        p = self.params
+        # pack values and products of parameters the bus and the rates use (computed once)
+        self._R0 = p.R0_pack
+        self._i_lim = p.i_motor_max
+        self._emf_per_omega = p.K_e * p.G
+        self._P_alt = p.P_engine * p.eta_alt
+        self._capacity = p.capacity_C
+        self._C1 = p.C1_pack
+        self._R1C1 = p.R1_pack * p.C1_pack
+        self._drive_gain = 2.0 * p.G * p.eta_g
+
     def initial_state(self) -> np.ndarray:
         p = self.params
         on = 1.0 if p.soc0 < p.soc_engine_on else 0.0
@@ -223,27 +239,35 @@ class Electrical(Subsystem):
 
     # -- the bus -------------------------------------------------------------------------
     def bus(self, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
-        """Solve the bus at state ``x`` and inputs ``u``: voltages, currents and powers."""
+        """Solve the bus at state ``x`` and inputs ``u``: voltages, currents and powers.
+
+        Returns
+        -------
+        dict
+            ``v_oc, v_bus, i, v_m, i_m, tau, P_charge, P_track, flat``.
+        """
+        return dict(zip(self._BUS_VALUES, self._bus(x, u)))
+
+    def _bus(self, x: np.ndarray, u: np.ndarray) -> tuple[float, ...]:
+        """:meth:`bus`'s values as a tuple, in the order of ``_BUS_VALUES``."""
         p = self.params
         soc, v_rc, omega_s, on = float(x[0]), float(x[1]), float(x[2]), float(x[3])
         v_oc = ocv(soc, p)
         E = v_oc - v_rc
-        R0 = p.R0_pack
+        R0 = self._R0
         flat = soc <= 0.0
-        p_charge = p.P_engine * p.eta_alt if on >= 0.5 else 0.0
+        p_charge = self._P_alt if on >= 0.5 else 0.0
         p_other = float(u[2]) + float(u[3]) - p_charge
         # back-emf of one motor: e = K_e G omega_s
-        e = p.K_e * p.G * omega_s
+        e = self._emf_per_omega * omega_s
         cmd = 0.0 if flat else max(float(u[0]), 0.0)
 
-        i_lim = p.i_motor_max
-
-        def motor_current(v_m: float) -> float:
-            # i_m = (V_m - K_e G omega_s) / R_a, no regeneration
-            return max((v_m - e) / p.R_a, 0.0)
+        i_lim = self._i_lim
+        R_a = p.R_a
 
         v_m = cmd
-        i_m = motor_current(v_m)
+        # i_m = (V_m - K_e G omega_s) / R_a, no regeneration
+        i_m = max((v_m - e) / R_a, 0.0)
         if i_m > i_lim:
             # chopper current limit: i_m = overload i_rated at V_m = e + R_a i_max (< command)
             i_m = i_lim
@@ -270,7 +294,8 @@ class Electrical(Subsystem):
             if v > cmd:
                 raise ModelError(f"battery cannot supply {P:.6g} W at the commanded track voltage")
             v_m = v
-            i_m = motor_current(v_m)
+            # i_m = (V_m - K_e G omega_s) / R_a, no regeneration
+            i_m = max((v_m - e) / R_a, 0.0)
             if i_m > i_lim:
                 # current limit below the bus voltage (cannot happen above: v_m < bus)
                 i_m = i_lim
@@ -280,22 +305,20 @@ class Electrical(Subsystem):
             v_bus = E - R0 * i
         # v_bus = v_oc - v_rc - R0 i
         tau = p.K_e * i_m
-        return dict(v_oc=v_oc, v_bus=v_bus, i=i, v_m=v_m, i_m=i_m, tau=tau, P_charge=p_charge,
-                    P_track=2.0 * v_m * i_m, flat=1.0 if flat else 0.0)
+        return (v_oc, v_bus, i, v_m, i_m, tau, p_charge, 2.0 * v_m * i_m, 1.0 if flat else 0.0)
 
     def derivatives(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
-        b = self.bus(x, u)
-        i = b["i"]
+        _, v_bus, i, _, _, tau, p_charge, _, _ = self._bus(x, u)
         # dSOC/dt = -i / (3600 C_Ah,pack); a flat battery cannot discharge further
-        dsoc = -i / p.capacity_C
+        dsoc = -i / self._capacity
         if (x[0] <= 0.0 and dsoc < 0.0) or (x[0] >= 1.0 and dsoc > 0.0):
             dsoc = 0.0
         # dv_rc/dt = i / C1 - v_rc / (R1 C1)
-        dv_rc = i / p.C1_pack - float(x[1]) / (p.R1_pack * p.C1_pack)
+        dv_rc = i / self._C1 - float(x[1]) / self._R1C1
         # J d omega_s/dt = 2 G eta_g tau - F_traction r - b omega_s
-        domega = (2.0 * p.G * p.eta_g * b["tau"] - float(u[1]) * p.r_sprocket - p.b * float(x[2])) / p.J
-        return np.array([dsoc, dv_rc, domega, 0.0, b["v_bus"] * i, b["P_charge"]])
+        domega = (self._drive_gain * tau - float(u[1]) * p.r_sprocket - p.b * float(x[2])) / p.J
+        return np.array([dsoc, dv_rc, domega, 0.0, v_bus * i, p_charge])
 
     def update_discrete(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
@@ -310,9 +333,9 @@ class Electrical(Subsystem):
 
     def outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         p = self.params
-        b = self.bus(x, u)
+        v_oc, v_bus, i, _, i_m, tau, p_charge, P_track, flat = self._bus(x, u)
         omega_s = float(x[2])
         return np.array([
-            omega_s, b["v_bus"], b["i"], float(x[0]), b["v_oc"], b["i_m"], b["tau"], b["P_track"],
-            2.0 * p.G * p.eta_g * b["tau"] * omega_s, b["v_bus"] * b["i"], b["P_charge"], float(x[3]),
-            float(x[4]), float(x[5]), float(x[4]) / 3600.0, b["flat"], p.r_sprocket * omega_s])
+            omega_s, v_bus, i, float(x[0]), v_oc, i_m, tau, P_track,
+            self._drive_gain * tau * omega_s, v_bus * i, p_charge, float(x[3]),
+            float(x[4]), float(x[5]), float(x[4]) / 3600.0, flat, p.r_sprocket * omega_s])

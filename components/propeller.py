@@ -119,6 +119,11 @@ class Propeller(Subsystem):
     max_step = 1e-2
     scalar_state = True  # derivatives index x and u element-wise
 
+    def __init__(self, params: PropellerParams | None = None):
+        super().__init__(params)
+        #: disc area pi D^2 / 4 [m2] (a property of the parameters: computed once)
+        self._area = self.params.area
+
     def initial_state(self) -> np.ndarray:
         return np.array([self.params.omega0])
 
@@ -138,7 +143,7 @@ class Propeller(Subsystem):
         w = max(omega, 0.0)
         # T = k_T omega^2
         T = p.k_T * w * w
-        v_i = induced_velocity(T, V, p.rho, p.area)
+        v_i = induced_velocity(T, V, p.rho, self._area)
         # Q_aero = P_shaft / omega = k_T omega (V + v_i / FM)
         Q = p.k_T * w * (V + v_i / p.FM)
         return T, v_i, Q, T * (V + v_i)

@@ -21,6 +21,9 @@ What the base class does:
   state or output, a :class:`~heactv.components.errors.HeactvError`) logs why and
   returns False, i.e. fmi2Discard, with its state unchanged, so a master may retry
   with a smaller step;
+* re-evaluates the outputs on fmi2GetReal only after fmi2SetReal changed the value of an input
+  that some output depends on directly (the feedthrough): inputs that feed no output, and values
+  set again unchanged, leave the outputs as they are;
 * saves and restores *all* state with deep copies; serializes with pickle.
 
 Status mapping (pythonfmu 0.7.0): a False return from ``do_step`` is fmi2Discard; a
@@ -51,6 +54,13 @@ from ..components.errors import HeactvError, ParameterError
 from ._units import base_units
 
 __all__ = ["SubsystemSlave"]
+
+
+def _float_list(y: Any) -> list[float]:
+    """``y`` (an array or a sequence of numbers) as a new list of Python floats."""
+    if isinstance(y, np.ndarray):
+        return y.astype(float, copy=False).tolist()
+    return [float(v) for v in y]
 
 
 class SubsystemSlave(Fmi2Slave):
@@ -86,7 +96,8 @@ class SubsystemSlave(Fmi2Slave):
         self._model: Subsystem = cls(self._pclass())
         self._x = self._model.initial_state()
         self._u = self._model.default_inputs()
-        self._y = self._model.outputs_of(0.0, self._x, self._u)
+        #: the outputs as a list of Python floats (fmi2GetReal gathers from it)
+        self._y: list[float] = _float_list(self._model.outputs_of(0.0, self._x, self._u))
         self._y_dirty = False
         self._t = 0.0
         self._start_time = 0.0
@@ -97,6 +108,10 @@ class SubsystemSlave(Fmi2Slave):
         self._get_cache: dict[tuple[int, ...], Any] = {}
         self._set_cache: dict[tuple[int, ...], Any] = {}
         self._vr_io: dict[int, tuple[str, int]] = {}
+        #: positions of the inputs some output depends on directly (the model's feedthrough):
+        #: setting only other inputs leaves the outputs as they are
+        feeds = {name for deps in cls.feedthrough.values() for name in deps}
+        self._feeds = frozenset(i for i, sig in enumerate(cls.inputs) if sig.name in feeds)
 
         for name, info in self._info.items():
             self._register_parameter(name, info)
@@ -139,12 +154,13 @@ class SubsystemSlave(Fmi2Slave):
         self._u[i] = value
         self._y_dirty = True
 
-    def _outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The model's outputs; a ``scalar_state`` model gets x and u as Python floats (the same
-        values; its element-wise arithmetic on floats is 2x faster than on numpy scalars)."""
+    def _outputs_of(self, t: float, x: np.ndarray, u: np.ndarray) -> list[float]:
+        """The model's outputs as a list of Python floats; a ``scalar_state`` model gets x and u as
+        Python floats (the same values; its element-wise arithmetic on floats is 2x faster than on
+        numpy scalars)."""
         if self.model_class.scalar_state:
-            return self._model.outputs_of(t, x.tolist(), u.tolist())
-        return self._model.outputs_of(t, x, u)
+            return _float_list(self._model.outputs_of(t, x.tolist(), u.tolist()))
+        return _float_list(self._model.outputs_of(t, x, u))
 
     def _refresh_outputs(self) -> bool:
         """Re-evaluate the outputs after an input changed; False (logged) if they cannot be."""
@@ -189,7 +205,7 @@ class SubsystemSlave(Fmi2Slave):
         def get() -> list[float]:
             if self._y_dirty and not self._refresh_outputs():
                 return [math.nan] * n
-            y = self._y.tolist()
+            y = self._y
             return [gather(y)] if n == 1 else list(gather(y))
         return get
 
@@ -198,15 +214,28 @@ class SubsystemSlave(Fmi2Slave):
         idx = self._set_cache.get(key)
         if idx is None:
             io = [self._vr_io.get(vr) for vr in key]
-            idx = [k[1] for k in io] if key and all(k is not None and k[0] == "u" for k in io) else False
+            if key and all(k is not None and k[0] == "u" for k in io):
+                pos = [k[1] for k in io]
+                # (positions, whether each feeds an output directly, whether any does)
+                fed = [i in self._feeds for i in pos]
+                idx = (pos, fed, any(fed))
+            else:
+                idx = False
             if len(self._set_cache) < self._CACHE_MAX:
                 self._set_cache[key] = idx
         if idx is False:
             return Fmi2Slave.set_real(self, vrs, values)
+        pos, fed, feeds = idx
         u = self._u
-        for i, v in zip(idx, values):
+        # the outputs stay valid unless an input some output depends on directly changes value
+        # (inputs that feed no output, or a held command set again, leave them as they are); a
+        # zero of the other sign is a change (it may reach an output through a sign)
+        check = feeds and not self._y_dirty
+        for i, v, f in zip(pos, values, fed):
+            if check and f and (u[i] != v or (v == 0.0 and math.copysign(1.0, u[i]) != math.copysign(1.0, v))):
+                check = False
+                self._y_dirty = True
             u[i] = v
-        self._y_dirty = True
 
     # -- FMI calls ---------------------------------------------------------------------
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None):
@@ -249,7 +278,7 @@ class SubsystemSlave(Fmi2Slave):
             x = self._model.advance(current_time, step_size, self._x, self._u)
             t = current_time + step_size
             y = self._outputs_of(t, x, self._u)
-            if not all_finite(y.tolist()):
+            if not all_finite(y):
                 bad = [s.name for s, v in zip(self.model_class.outputs, y) if not math.isfinite(v)]
                 raise HeactvError(f"output {', '.join(bad)} is non-finite at t={t!r} s")
         except HeactvError as exc:
@@ -267,7 +296,7 @@ class SubsystemSlave(Fmi2Slave):
     # -- FMU state: everything, deep-copied ------------------------------------------------
     def _get_fmu_state(self) -> dict[str, Any]:
         return {
-            "x": self._x.copy(), "u": self._u.copy(), "y": self._y.copy(), "y_dirty": self._y_dirty,
+            "x": self._x.copy(), "u": self._u.copy(), "y": list(self._y), "y_dirty": self._y_dirty,
             "t": self._t, "start_time": self._start_time, "initialized": self._initialized,
             "pvalues": copy.deepcopy(self._pvalues), "params": self._model.params,
             "extra": copy.deepcopy(self._model.get_extra_state()),
@@ -278,7 +307,7 @@ class SubsystemSlave(Fmi2Slave):
             self._model = self.model_class(state["params"])
         self._x = state["x"].copy()
         self._u = state["u"].copy()
-        self._y = state["y"].copy()
+        self._y = _float_list(state["y"])
         self._y_dirty = state["y_dirty"]
         self._t = state["t"]
         self._start_time = state["start_time"]
