@@ -61,7 +61,12 @@ plenum's fan lag, the plate compression ``s`` from the measured pressure through
 springs, and a low-pass bias ``b``; the estimator's copies of the plenum and plate parameters
 are ``plenum_*`` and ``vehicle_*``.  Each IMM model is updated with the moments of the leakage
 over its sinkage distribution (Gauss-Hermite, ``flow_update = 1``) or linearised (``0``), and
-the likelihoods re-weight the mode probabilities.
+the likelihoods re-weight the mode probabilities.  The ground under the cushion sinks by
+``z_g(p)`` (issue 16): on the base soil (``cushion_soil = 1``) or on the base soil times the
+scale that balances the vehicle at rest at the sinkage in question (``2``,
+:meth:`Estimator.soil_scale`), which holds at rest only, so ``flow_models``, ``flow_mu_min`` and
+``flow_gate`` restrict the update to the quiet model, while it is the likelier one, inside a
+validation gate (the default system's setting; docs/estimation.md).
 
 Each estimator instant is one IMM epoch (mixing, prediction of both models, then the update
 with the ultrasonic sample or, without one, the mode probabilities ``mu = cbar``, i.e. every
@@ -271,6 +276,18 @@ class EstimatorParams(Parameters):
                                     "(a moving sinkage would be absorbed as bias)", low=0.0, high=1.0,
                                     doc="the bias is updated only while the quiet model's probability exceeds "
                                         "this (sinkage_model 3)")
+    flow_gate: float = param(0.0, "1", "Bar-Shalom, Li & Kirubarajan (2001), validation gate: NIS 9 is the 3-sigma "
+                             "gate of one degree of freedom", low=0.0,
+                             doc="a model's flow-balance update is skipped when its NIS y^2/S exceeds this (0: "
+                                 "never); its likelihood still re-weights the modes (sinkage_model 3)")
+    flow_models: int = param(0, "1", "docs/estimation.md, Sinkage model 3: the balance's soil scale holds at rest",
+                             choices={0: "both models", 1: "the quiet model"},
+                             doc="which IMM models the flow balance updates; both re-weight the modes by its "
+                                 "likelihood (sinkage_model 3)")
+    flow_mu_min: float = param(0.0, "1", "docs/estimation.md, Sinkage model 3: the balance's soil scale holds at "
+                               "rest", low=0.0, high=1.0,
+                               doc="the flow balance updates the models only while the quiet model's probability "
+                                   "before the update is at least this (sinkage_model 3)")
     plenum_L_c: float = _plant_copy(PlenumParams, "L_c", "sinkage_model 3")
     plenum_h_i: float = _plant_copy(PlenumParams, "h_i", "sinkage_model 3")
     plenum_h_c: float = _plant_copy(PlenumParams, "h_c", "sinkage_model 3")
@@ -289,10 +306,13 @@ class EstimatorParams(Parameters):
     vehicle_H0: float = _plant_copy(VehicleParams, "H0", "sinkage_model 3; the default system's is 0.05 m")
     cushion_soil: int = param(1, "1", "issue 16: the terrain's ground under the cushion (terrain.plate_contact, "
                               "plenum.ground_sinkage)", choices={0: "not modelled (the model before issue 16)",
-                                                                 1: "the base soil: z_g(p) and the plate's contact"},
+                                                                 1: "the base soil: z_g(p) and the plate's contact",
+                                                                 2: "the base soil times the heave balance's scale"},
                               doc="sinkage_model 3: the ground under the cushion in the flow balance and the plate "
                                   "model: its sinkage under the cushion pressure (in the leakage gap) and the plate's "
-                                  "soil contact load, on the base soil (1), or neither (0)")
+                                  "soil contact load, on the base soil (1), on the base soil times the soil scale "
+                                  "of the quasi-static heave balance at the estimate (2, :meth:`Estimator.soil_scale`; "
+                                  "then also no pressure input while the plate bears on the soil), or neither (0)")
     vehicle_k_s: float = _plant_copy(VehicleParams, "k_s", "sinkage_model 3")
     vehicle_c_s: float = _plant_copy(VehicleParams, "c_s", "sinkage_model 3")
     vehicle_s0: float = _plant_copy(VehicleParams, "s0", "sinkage_model 3")
@@ -325,6 +345,10 @@ def plant_copies() -> dict[str, tuple[type, str]]:
 #: the track load W - A_C p_m is floored at this fraction of W in the pressure input (the cushion never
 #: carries the whole weight in the scenarios; the floor only keeps the input finite for a bad sample)
 _LOAD_MIN_FRACTION = 0.1
+#: the range of the heave balance's soil scale (Estimator.soil_scale)
+_SCALE_MIN, _SCALE_MAX = 0.2, 5.0
+#: step of the forward difference of z_g(z), its slope across the flow update's nodes [m]
+_DZ_G = 1e-4
 
 
 def track_load_shape(z: float, p: EstimatorParams) -> tuple[float, float]:
@@ -893,6 +917,13 @@ class Estimator(Subsystem):
         self._D_hc = hydraulic_diameter(self.plenum.B_C, self.plenum.L_C_len)
         # constants of the parameters
         self._T = 1.0 / p.rate
+        # the heave balance's soil scale (soil_scale), scalar: G(z) = (g1 z + g0)(k_p z + a_t z^2)
+        # (track_load_shape) and the base soil's Wong law on the cushion footprint k_p d + a_c d^2
+        th = math.radians(p.track_theta)
+        D_h = 4.0 * p.track_B * p.track_L_YZ / (2.0 * (p.track_L_YZ + p.track_B))
+        self._G_coef = (2.0 * p.track_B * math.cos(th) / math.sin(th),
+                        2.0 * p.track_B * (p.track_L_YZ + p.track_R_rs * math.sin(th)), 4.0 * p.soil_m_m / D_h)
+        self._a_c = 4.0 * p.soil_m_m / self._D_hc
         #: per scalar measurement: (name, period, input of the value, input of its flag, state of the last
         #: sample index, state of the NIS), in the order of _MEAS
         self._meas = tuple((m, 1.0 / rate, _U[f"{src}_meas"], _U[f"{src}_valid"], _X[f"k_{m}"], _X[f"nis_{m}"])
@@ -1136,8 +1167,9 @@ class Estimator(Subsystem):
                 # pressure leaves (terrain.plate_contact at the combined sinkage estimate and s0)
                 a = p.vehicle_k_s / p.vehicle_c_s
                 e = math.exp(-a * dt)
-                q0 = self._plate_load(float(x[_P_PREV]), s0) / (4.0 * p.vehicle_k_s)
-                q1 = self._plate_load(p_now, s0) / (4.0 * p.vehicle_k_s) if pair else q0
+                z_c = self._sinkage_estimate()
+                q0 = self.plate_load(z_c, float(x[_P_PREV]), s0) / (4.0 * p.vehicle_k_s)
+                q1 = self.plate_load(z_c, p_now, s0) / (4.0 * p.vehicle_k_s) if pair else q0
                 s1 = q1 + (s0 - q0) * e - (q1 - q0) * (1.0 - e) / (a * dt)
             lag = p.fan_cmd_lag
             if x[_CMD_N] >= lag:
@@ -1152,15 +1184,92 @@ class Estimator(Subsystem):
             x[_CMD_2], x[_CMD_1] = x[_CMD_1], cmd
             x[_CMD_N] = min(float(x[_CMD_N]) + 1.0, 2.0)
 
-    def _plate_load(self, p_c: float, s: float) -> float:
-        """Load on the cushion plate ``A_C p_c + F_plate_soil`` [N] at the combined sinkage estimate
-        (the plant's vehicle: F_plate = F_lift + F_plate_soil; terrain.plate_contact on the base soil)."""
+    def _sinkage_estimate(self) -> float:
+        """The combined sinkage estimate (the IMM's, else the filter's)."""
+        return float(self.imm.x[0, 0]) if self.imm is not None else self._filter_value(IZ)
+
+    def plate_load(self, z: float, p_c: float, s: float) -> float:
+        """Load on the cushion plate ``A_C p_c + F_plate_soil`` [N] at sinkage ``z`` (the plant's
+        vehicle: F_plate = F_lift + F_plate_soil; terrain.plate_contact on the base soil, times the
+        soil scale with ``cushion_soil = 2``)."""
         p = self.params
         if not p.cushion_soil:
             return p.A_C * p_c
-        z = float(self.imm.x[0, 0]) if self.imm is not None else self._filter_value(IZ)
+        if p.cushion_soil == 2:
+            # terrain.plate_contact on the scaled soil, A_ac = A_C: F_plate_soil = A_C (lambda p_1(d) - p(z_g)),
+            # p(z_g) = p_c, where positive
+            return p.A_C * (p_c + max(self._scale_and_depth_pressure(z, p_c, s)[1] - max(p_c, 0.0), 0.0))
         F_soil = plate_contact(p.vehicle_H0 - z + s, p_c, p.soil_k_p, p.soil_m_m, self._D_hc, self._A_ac)[0]
         return p.A_C * p_c + F_soil
+
+    def soil_scale(self, z: float, p_c: float, s: float) -> float:
+        r"""The soil-stiffness scale that balances the vehicle at rest at sinkage ``z``, cushion
+        pressure ``p_c`` and plate compression ``s`` (``cushion_soil = 2``; else 1).
+
+        The tracks and the ground under the cushion are one peat whose stiffnesses are
+        ``lambda k_p``, ``lambda m_m`` (the base soil ``soil_k_p``, ``soil_m_m`` times an unknown
+        scale, as in :func:`track_load_shape`).  At rest the tracks and the plate carry the
+        weight; the plate bears on the soil where it reaches below the ground the air leaves
+        (terrain.plate_contact: ``lambda p_1(d) > p_c``, depth ``d = z - H0 - s``), and then it
+        carries ``A_C lambda p_1(d)`` whatever the pressure:
+
+        .. math::
+
+            \lambda = \frac{W - A_C p_c}{G(z)} \;\text{(hovering)},\qquad
+            \lambda = \frac{W}{G(z) + A_C p_1(d)} \;\text{(plate on the soil)}
+
+        (``p_1`` Wong's law of the base soil on the cushion footprint, P1 Eq. 6; ``G`` as
+        :func:`track_load_shape`, with its constants computed once).  The load is
+        floored at ``0.1 W`` as in :func:`pressure_sinkage_increment` and the scale clipped to
+        [0.2, 5].  Exact at rest, not during a heave transient (inertia and soil damping are
+        left out), which is why the flow balance updates only the quiet model
+        (``flow_models``, ``flow_mu_min``).
+        """
+        if self.params.cushion_soil != 2:
+            return 1.0
+        return self._scale_and_depth_pressure(z, p_c, s)[0]
+
+    def _scale_and_depth_pressure(self, z: float, p_c: float, s: float) -> tuple[float, float]:
+        """``(soil_scale, lambda p_1(d))`` (:meth:`soil_scale`; the second 0 where d <= 0)."""
+        p = self.params
+        zc = max(z, 0.0)
+        g1, g0, a_t = self._G_coef
+        # G(z) = A_t(z) (k_p z + 4 m_m z^2 / D_h), A_t = 2 B (z cot(theta) + L_YZ + R_rs sin(theta))  (P1 Eqs. 5-6)
+        G = (g1 * zc + g0) * (p.soil_k_p * zc + a_t * zc * zc)
+        if G <= 0.0:
+            return 1.0, 0.0
+        # hovering: lambda G(z) = W - A_C p_c
+        scale = max(p.W - p.A_C * p_c, _LOAD_MIN_FRACTION * p.W) / G
+        d = z - p.vehicle_H0 - s
+        p1 = 0.0
+        if d > 0.0:
+            # p_1(d) = k_p d + 4 m_m d^2 / D_hc  (P1 Eq. 6 on the cushion footprint, base soil)
+            p1 = p.soil_k_p * d + self._a_c * d * d
+            if scale * p1 > p_c:
+                # the plate on the soil: lambda (G(z) + A_C p_1(d)) = W
+                scale = p.W / (G + p.A_C * p1)
+        scale = min(max(scale, _SCALE_MIN), _SCALE_MAX)
+        return scale, scale * p1
+
+    def plate_bears(self, z: float, p_c: float, s: float) -> bool:
+        """Whether the plate bears on the soil at sinkage ``z`` (``cushion_soil = 2``): the soil's
+        pressure at its depth ``d = z - H0 - s`` exceeds the cushion pressure (terrain.plate_contact)."""
+        return self._scale_and_depth_pressure(z, p_c, s)[1] > p_c
+
+    def ground_under_cushion(self, z: float, p_c: float, s: float) -> float:
+        """Sinkage z_g of the ground under the cushion pressure at sinkage ``z`` (0 with
+        ``cushion_soil = 0``): plenum.ground_sinkage's root on the base soil times the soil scale."""
+        p = self.params
+        if not p.cushion_soil:
+            return 0.0
+        if p.cushion_soil == 1:
+            return ground_sinkage(p_c, p.soil_k_p, p.soil_m_m, self.plenum)
+        if p_c <= 0.0:
+            return 0.0
+        scale = self._scale_and_depth_pressure(z, p_c, s)[0]
+        # P1 Eq. 21, peat variant: the + root of lambda (a_c z_g^2 + k_p z_g) = p_c (plenum.ground_sinkage)
+        k, a = scale * p.soil_k_p, scale * self._a_c
+        return 2.0 * p_c / (k + math.sqrt(k * k + 4.0 * a * p_c))
 
     def _update_flow(self, x, c: float, p0: float, p1: float, s1: float, T: float) -> float:
         r"""The flow balance over one period as a sinkage-rate measurement of every IMM model.
@@ -1188,13 +1297,13 @@ class Estimator(Subsystem):
         # fan speed at mid-period (exact lag, command held)
         w_mid = c + (float(x[_FAN]) - c) * math.exp(-0.5 * T / pp.tau_fan)
         pb = 0.5 * (p0 + p1)
-        # the ground under the cushion sinks under the cushion pressure (plenum.ground_sinkage on the base
-        # soil): the leakage sees the gap to that surface, g = H0 - z + s + z_g(p_bar).  On a softer soil
-        # than the base (the soft patch) z_g is larger than this and the sinkage estimate is biased low
-        # (docs/estimation.md): the default system uses sinkage_model 2.
-        if p.cushion_soil:
-            H0 = H0 + ground_sinkage(pb, p.soil_k_p, p.soil_m_m, pp)
-        g_hat = H0 - float(imm.x[0, 0]) + s
+        # the ground under the cushion sinks under the cushion pressure (plenum.ground_sinkage): the leakage
+        # sees the gap to that surface, g = H0 - z + s + z_g(p_bar).  On the base soil (cushion_soil 1) a
+        # softer patch makes z_g larger than this and biases the sinkage estimate low; with the heave
+        # balance's soil scale (2) z_g follows the soil at every sinkage z (soil_scale)
+        z_c = float(imm.x[0, 0])
+        zg_c = self.ground_under_cushion(z_c, pb, s)
+        g_hat = H0 + zg_c - z_c + s
         # the plate's mean rate over the period
         s_dot = (s1 - s) / T
         vol = p.A_C * (pp.h_i + max(g_hat, 0.0))
@@ -1203,20 +1312,28 @@ class Estimator(Subsystem):
         m = s_dot - q_in / p.A_C - float(x[_BIAS])
         states = [kf.state() for kf in imm.filters]
         mu0, mu1 = imm.mu.tolist()
+        # each model's gap to the ground at its mean sinkage
+        g_means = [H0 + self.ground_under_cushion(st[0], pb, s) - st[0] + s for st in states]
         if p.flow_update == 1:
             # the quadrature nodes of both models, z_ji = z_j + sqrt(P_zz,j) x_i, and the leak gap at their
             # plate gaps h(H0 - z_ji + s); the leakage's share of the sinkage rate is f(z) = Q_leak(p_bar, h) / A_C
             # = c_leak h  (Q_leak ~ h, plenum.leakage_flow)
-            sds, h_nodes = [], []
-            for st in states:
-                sd = math.sqrt(max(st[2], 0.0))
-                sds.append(sd)
-                # node z_i = z_j + sd x_i: h(H0 - z_i + s)  (H0 here includes z_g)
-                h_nodes.append([leak_gap(H0 - zi + s, pp) for zi in [st[0] + sd * xi for xi in _GH_XL]])
+            sds = [math.sqrt(max(st[2], 0.0)) for st in states]
+            # node z_i = z_j + sd x_i: h(g_i), g_i = H0 + z_g(z_i) - z_i + s.  z_g is smooth in z (through the
+            # soil scale, cushion_soil 2) and taken linear across a model's nodes: its value at the model's
+            # mean, its slope at the combined estimate (forward difference over _DZ_G); the leak gap's kink
+            # stays in h
+            dg = -1.0
+            if p.cushion_soil == 2:
+                dg += (self.ground_under_cushion(z_c + _DZ_G, pb, s) - zg_c) / _DZ_G
+            eps2 = pp.gap_smooth * pp.gap_smooth
+            # h = h_c + (g + sqrt(g^2 + eps^2)) / 2  (plenum.leak_gap)
+            h_nodes = [[pp.h_c + 0.5 * (g + math.sqrt(g * g + eps2)) for g in [g_j + dg * sd * xi for xi in _GH_XL]]
+                       for sd, g_j in zip(sds, g_means)]
             c_leak = leakage_flow(pb, 1.0, pp) / p.A_C
         lik, m_hat, S_all, posts = [], [], [], []
         for j, (z_j, zd_j, Pzz, Pzd, _, Pdd) in enumerate(states):
-            g = H0 - z_j + s
+            g = g_means[j]
             # h'(g) = (1 + g / sqrt(g^2 + eps^2)) / 2
             dh = 0.5 * (1.0 + g / math.hypot(g, pp.gap_smooth))
             R = p.sigma_flow ** 2 + (p.sigma_flow_gap * dh) ** 2
@@ -1249,13 +1366,20 @@ class Estimator(Subsystem):
                 Pxy0, Pxy1 = Pzd - C_zf, Pdd - C_df
             mh = zd_j - f_mean
             y = m - mh
-            if j == QUIET and p.tau_flow_bias > 0.0 and mu0 > p.flow_bias_mu_min:
+            # the gates (flow_mu_min, flow_models, flow_gate): whether this model takes the update
+            applies = not (mu0 < p.flow_mu_min or (p.flow_models == 1 and j != QUIET)
+                           or (p.flow_gate > 0.0 and y * y / S > p.flow_gate))
+            if j == QUIET and applies and p.tau_flow_bias > 0.0 and mu0 > p.flow_bias_mu_min:
                 # b <- b + (T / tau_b) y_quiet: a low-pass of the flow innovation while the sinkage is at rest
                 x[_BIAS] = float(x[_BIAS]) + T / p.tau_flow_bias * y
-            # K = P_xy / S;  x = x + K y;  P = P - K S K'
-            K0, K1 = Pxy0 / S, Pxy1 / S
-            P01 = Pzd - K0 * K1 * S
-            post = (z_j + K0 * y, zd_j + K1 * y, Pzz - K0 * K0 * S, P01, P01, Pdd - K1 * K1 * S)
+            if applies:
+                # K = P_xy / S;  x = x + K y;  P = P - K S K'
+                K0, K1 = Pxy0 / S, Pxy1 / S
+                P01 = Pzd - K0 * K1 * S
+                post = (z_j + K0 * y, zd_j + K1 * y, Pzz - K0 * K0 * S, P01, P01, Pdd - K1 * K1 * S)
+            else:
+                # no update of this model (its likelihood still counts): x, P stay the prior
+                post = (z_j, zd_j, Pzz, Pzd, Pzd, Pdd)
             imm.filters[j].set_state(*post)
             posts.append(post)
             m_hat.append(mh)
@@ -1331,6 +1455,11 @@ class Estimator(Subsystem):
                 # quasi-static sinkage increment of the pressure change since the last valid sample:
                 # dz = -A_C dp G(z) / ((W - A_C p) G'(z)), at the last combined sinkage estimate
                 dz_p = pressure_sinkage_increment(float(self.imm.x[0, 0]), p_m, p_m - x[_P_PREV], p)
+                if p.sinkage_model == 3 and p.cushion_soil == 2 and self.plate_bears(
+                        float(self.imm.x[0, 0]), p_m, float(x[_PLATE])):
+                    # the plate bears on the soil: it carries A_C lambda p_1(d) whatever the pressure, so a
+                    # pressure change moves no load onto or off the tracks (soil_scale)
+                    dz_p = 0.0
             x[_P_PREV], x[_P_OK], x[_K_P] = p_m, 1.0, float(k)
         priors = ()  # the IMM models' priors while they are their current states
         for j in range(n_pred):

@@ -12,7 +12,8 @@ from heactv.system.cli import main
 from heactv.system.studies.estimation import (FLOW_KEYS, IMM_KEYS, P_STAY_MANOEUVRE_GRID, P_STAY_MANOEUVRE_GRID_P, P_STAY_QUIET_GRID,
                                       P_STAY_QUIET_GRID_P, Q_SLIP_GRID, Q_Z_GRID, Q_Z_MANOEUVRE_GRID,
                                       Q_Z_MANOEUVRE_GRID_P, Q_Z_QUIET_GRID, Q_Z_QUIET_GRID_P, SIGMA_FLOW_GRID,
-                                      TAU_FLOW_BIAS_GRID, TUNING_SEEDS, make_params,
+                                      Q_Z_QUIET_GRID_F, Q_Z_MANOEUVRE_GRID_F, P_STAY_QUIET_GRID_F,
+                                      TUNING_SEEDS, make_params,
                                       moving_average, nees_band, replay_scores, run_one, tuning_candidates)
 
 KEYS = ("runs", "slip_rmse_pp", "sinkage_rmse_mm", "raw_slip_rmse_pp", "raw_sinkage_rmse_mm",
@@ -86,7 +87,7 @@ def test_tuning_candidates_vary_one_block_each():
     n_imm = len(Q_Z_QUIET_GRID) * len(Q_Z_MANOEUVRE_GRID) * len(P_STAY_QUIET_GRID) * len(P_STAY_MANOEUVRE_GRID)
     n_imm_p = (len(Q_Z_QUIET_GRID_P) * len(Q_Z_MANOEUVRE_GRID_P) * len(P_STAY_QUIET_GRID_P)
                * len(P_STAY_MANOEUVRE_GRID_P))
-    n_flow = len(SIGMA_FLOW_GRID) * len(TAU_FLOW_BIAS_GRID)
+    n_flow = len(SIGMA_FLOW_GRID) * len(Q_Z_QUIET_GRID_F) * len(Q_Z_MANOEUVRE_GRID_F) * len(P_STAY_QUIET_GRID_F)
     by = {g: [c for c in cands if c["_grid"] == g] for g in ("slip", "kf", "imm", "imm_p", "flow")}
     assert len(cands) == len(Q_SLIP_GRID) + len(Q_Z_GRID) + n_imm + n_imm_p + n_flow
     assert (len(by["slip"]), len(by["kf"]), len(by["imm"]), len(by["imm_p"]), len(by["flow"])) == (
@@ -98,8 +99,8 @@ def test_tuning_candidates_vary_one_block_each():
     assert len({tuple(c[k] for k in IMM_KEYS) for c in by["imm"]}) == n_imm  # the full product
     assert all(c["sinkage_model"] == 2 and c["q_slip"] == 1.0 for c in by["imm_p"])
     assert len({tuple(c[k] for k in IMM_KEYS) for c in by["imm_p"]}) == n_imm_p
-    # the flow balance: its two parameters over their product, the IMM at base
-    assert all(c["sinkage_model"] == 3 and c["q_z_quiet"] == 3e-6 for c in by["flow"])
+    # the flow balance: its noise and the IMM's q_z_*, p_stay_quiet over their product, the rest at base
+    assert all(c["sinkage_model"] == 3 and c["q_slip"] == 1.0 and "p_stay_manoeuvre" not in c for c in by["flow"])
     assert len({tuple(c[k] for k in FLOW_KEYS) for c in by["flow"]}) == n_flow
     assert base == {"q_slip": 1.0, "q_z": 1e-3, "sinkage_model": 1, "q_z_quiet": 3e-6}  # not modified
 

@@ -58,9 +58,10 @@ __all__ = ["TUNING_SEEDS", "T_SKIP", "MA_WINDOW_SLIP_S", "MA_WINDOW_Z_S", "make_
 TUNING_SEEDS: tuple[int, ...] = tuple(range(1000, 1010))
 #: start of the error statistics [s] (filter convergence left out)
 T_SKIP = 1.0
-#: trailing moving-average windows, tuned by :func:`tune` on TUNING_SEEDS
+#: trailing moving-average windows, tuned by :func:`tune` on TUNING_SEEDS (the sinkage's 0.3 s until
+#: issue 16's plant, where 0.2 s is best: 6.16 against 6.25 mm)
 MA_WINDOW_SLIP_S = 0.75
-MA_WINDOW_Z_S = 0.3
+MA_WINDOW_Z_S = 0.2
 #: slip errors count only where the true speed is >= this [m/s] (= ESTIMATOR_RMSE_V_MIN)
 V_EVAL_MIN = 1.0
 #: latency of the sensor chain in communication steps, by algorithm.  Jacobi: a sensor sample
@@ -432,15 +433,19 @@ Q_Z_QUIET_GRID_P = (1e-7, 3e-7, 1e-6)
 Q_Z_MANOEUVRE_GRID_P = (0.1, 0.3, 1.0)
 P_STAY_QUIET_GRID_P = (0.999, 0.9995, 0.9998)
 P_STAY_MANOEUVRE_GRID_P = (0.8, 0.9, 0.95)
-#: the flow balance (sinkage_model 3, the default system's): its measurement noise and the time
-#: constant of its bias estimate (0: none), with the IMM at its sinkage_model 2 values
-SIGMA_FLOW_GRID = (0.02, 0.03, 0.04, 0.06)
-TAU_FLOW_BIAS_GRID = (0.0, 0.1, 0.3, 1.0)
-FLOW_KEYS = ("sigma_flow", "tau_flow_bias")
-#: a sinkage candidate counts only if its pooled sinkage NEES (1 dof, consistent: 1) is at most this:
-#: the flow grid's RMSE minimum (sigma_flow 0.02 m/s, tau 0.1 s) is an isolated point with NEES 2.6
-#: (docs/estimation.md, Tuning); the other grids' minima are within it
-SINKAGE_NEES_MAX = 2.0
+#: the flow balance (sinkage_model 3, the default system's, with the heave balance's soil scale and
+#: its gates): its measurement noise with the IMM's random walks and quiet-model stay, the product
+#: (the bias low-pass stays at the base, off: it absorbed the soil steps, docs/estimation.md)
+SIGMA_FLOW_GRID = (0.04, 0.08, 0.15, 0.3)
+Q_Z_QUIET_GRID_F = (1e-7, 1e-6)
+Q_Z_MANOEUVRE_GRID_F = (0.3, 1.0)
+P_STAY_QUIET_GRID_F = (0.998, 0.9998)
+FLOW_KEYS = ("sigma_flow", "q_z_quiet", "q_z_manoeuvre", "p_stay_quiet")
+#: a sinkage candidate counts only if its pooled sinkage NEES (1 dof, consistent: 1) is at most this.
+#: 2.0 until issue 16's pass, where the flow grid's least RMSE under 2.0 (sigma_flow 0.08 m/s, q_z_quiet
+#: 1e-7: NEES 1.85) would put the evaluation's 3-dof NEES (speed and slip give ~2 of it) at the top of
+#: its band; the next candidate, 0.01 mm worse, has 1.40 (docs/estimation.md, Tuning)
+SINKAGE_NEES_MAX = 1.5
 MA_GRID_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 IMM_KEYS = ("q_z_quiet", "q_z_manoeuvre", "p_stay_quiet", "p_stay_manoeuvre")
 
@@ -453,8 +458,8 @@ def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
     single sinkage model's ``q_z`` over Q_Z_GRID (``sinkage_model = 0``); the IMM over the
     product Q_Z_QUIET_GRID x Q_Z_MANOEUVRE_GRID x P_STAY_QUIET_GRID x P_STAY_MANOEUVRE_GRID
     (``sinkage_model = 1``); the IMM with the cushion-pressure input over the ``*_GRID_P``
-    product (``sinkage_model = 2``); the flow balance over SIGMA_FLOW_GRID x TAU_FLOW_BIAS_GRID
-    (``sinkage_model = 3``).  Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"``, ``"imm"``,
+    product (``sinkage_model = 2``); the flow balance over the ``*_GRID_F`` product with
+    SIGMA_FLOW_GRID (``sinkage_model = 3``, its other settings at ``base``).  Each candidate carries ``"_grid"`` (``"slip"``, ``"kf"``, ``"imm"``,
     ``"imm_p"`` or ``"flow"``) and ``"_key"``.
     """
     import itertools
@@ -470,7 +475,7 @@ def tuning_candidates(base: Mapping[str, Any]) -> list[dict[str, Any]]:
                                   P_STAY_MANOEUVRE_GRID_P):
         out.append({**base, "sinkage_model": 2, **dict(zip(IMM_KEYS, vals)), "_grid": "imm_p",
                     "_key": ",".join(f"{v:g}" for v in vals)})
-    for vals in itertools.product(SIGMA_FLOW_GRID, TAU_FLOW_BIAS_GRID):
+    for vals in itertools.product(SIGMA_FLOW_GRID, Q_Z_QUIET_GRID_F, Q_Z_MANOEUVRE_GRID_F, P_STAY_QUIET_GRID_F):
         out.append({**base, "sinkage_model": 3, **dict(zip(FLOW_KEYS, vals)), "_grid": "flow",
                     "_key": ",".join(f"{v:g}" for v in vals)})
     return out
@@ -526,7 +531,8 @@ def tune(seeds: Sequence[int] = TUNING_SEEDS, *, distance_m: float | None = None
     on the plant is neglected while tuning).  Criterion: the RMSE pooled over the seeds, of
     the slip for ``q_slip`` and of the sinkage for the single model's ``q_z`` and for the
     IMM's ``(q_z_quiet, q_z_manoeuvre, p_stay_quiet, p_stay_manoeuvre)``, without and with the
-    cushion-pressure input, and for the flow balance's ``(sigma_flow, tau_flow_bias)`` (the minimum
+    cushion-pressure input, and for the flow balance's ``(sigma_flow, q_z_quiet, q_z_manoeuvre,
+    p_stay_quiet)`` (the minimum
     over each grid product among the candidates whose pooled sinkage NEES is at most
     :data:`SINKAGE_NEES_MAX`).  With ``workers > 1`` the replays run one task per seed through
     :func:`heactv.system.studies.sweep.run_tasks`.

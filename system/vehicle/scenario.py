@@ -127,11 +127,25 @@ ESTIMATION: dict[str, Any] = {
     "q_slip": 0.1,             # [1/s] tune()'s optimum (flat for the EKF; the UKF needs it: 2.0 -> 0.7 pp)
     "q_z": 1e-3,               # [m2/s3]
     "v_min_encoder": 1.0,      # [m/s] no encoder update near standstill (start-up slip swings)
-    # the sinkage IMM with the cushion-pressure input (docs/estimation.md, "Sinkage model 2").  The
-    # flow balance (sinkage_model 3) assumes the base soil under the cushion, whose sinkage under the
-    # cushion pressure now enters the leakage gap (issue 16): in the soft patch it biases the sinkage
-    # estimate by ~28 mm, so the default system no longer uses it
-    "sinkage_model": 2,
+    # the sinkage IMM with the cushion pressure and the plenum's flow balance (docs/estimation.md,
+    # "Sinkage model 3").  The ground under the cushion sinks under the cushion pressure (issue 16):
+    # its soil is the base soil times the heave balance's scale (cushion_soil 2; on the base soil
+    # alone the soft patch biased the estimate by ~28 mm).  That scale holds at rest, so the balance
+    # updates only the quiet model, while it is the likelier one, and within the 3-sigma gate; no
+    # bias low-pass (it absorbed the transients).  sigma_flow and the IMM's q_z_*, p_stay_quiet:
+    # tune() on the tuning seeds (docs/estimation.md, "Tuning"); p_stay_manoeuvre from a replay
+    # of seeds 1000-1003 with the gates
+    "sinkage_model": 3,
+    "cushion_soil": 2,
+    "flow_models": 1,
+    "flow_mu_min": 0.5,
+    "flow_gate": 9.0,
+    "tau_flow_bias": 0.0,
+    "sigma_flow": 0.08,
+    "q_z_quiet": 1e-6,
+    "q_z_manoeuvre": 1.0,
+    "p_stay_quiet": 0.998,
+    "p_stay_manoeuvre": 0.95,
 }
 
 SOIL_SARAWAK: dict[str, float] = {  # P2 Table 1 (Sarawak), the terrain FMU's defaults
@@ -224,9 +238,11 @@ def estimation_parameters(scenario: Mapping[str, Any] = SCENARIO,
         # weight, cushion area, track geometry and base soil (only its m_m/k_p enters)
         **load_balance_parameters(scenario),
     }
-    if "sinkage_model" in est:
-        estimator["sinkage_model"] = int(est["sinkage_model"])
-    for k in ("sigma_flow", "sigma_flow_gap", "tau_flow_bias", "flow_bias_mu_min", "q_z_quiet", "q_z_manoeuvre",
+    for k in ("sinkage_model", "cushion_soil", "flow_models"):
+        if k in est:
+            estimator[k] = int(est[k])
+    for k in ("sigma_flow", "sigma_flow_gap", "tau_flow_bias", "flow_bias_mu_min", "flow_gate", "flow_mu_min",
+              "q_z_quiet", "q_z_manoeuvre",
               "p_stay_quiet", "p_stay_manoeuvre", "v_min_encoder", "slip_min", "slip_max", "v0", "slip0", "z0",
               "std_v0", "std_slip0", "std_z0", "std_z_dot0", "std_bias0", "ukf_alpha", "ukf_beta", "ukf_kappa"):
         if k in est:
