@@ -921,9 +921,11 @@ class Estimator(Subsystem):
         # (track_load_shape) and the base soil's Wong law on the cushion footprint k_p d + a_c d^2
         th = math.radians(p.track_theta)
         D_h = 4.0 * p.track_B * p.track_L_YZ / (2.0 * (p.track_L_YZ + p.track_B))
-        self._G_coef = (2.0 * p.track_B * math.cos(th) / math.sin(th),
-                        2.0 * p.track_B * (p.track_L_YZ + p.track_R_rs * math.sin(th)), 4.0 * p.soil_m_m / D_h)
         self._a_c = 4.0 * p.soil_m_m / self._D_hc
+        #: (g1, g0, a_t, k_p, a_c, W, A_C, H0, the floor of the track load)
+        self._balance = (2.0 * p.track_B * math.cos(th) / math.sin(th),
+                         2.0 * p.track_B * (p.track_L_YZ + p.track_R_rs * math.sin(th)), 4.0 * p.soil_m_m / D_h,
+                         p.soil_k_p, self._a_c, p.W, p.A_C, p.vehicle_H0, _LOAD_MIN_FRACTION * p.W)
         #: per scalar measurement: (name, period, input of the value, input of its flag, state of the last
         #: sample index, state of the NIS), in the order of _MEAS
         self._meas = tuple((m, 1.0 / rate, _U[f"{src}_meas"], _U[f"{src}_valid"], _X[f"k_{m}"], _X[f"nis_{m}"])
@@ -1231,23 +1233,23 @@ class Estimator(Subsystem):
 
     def _scale_and_depth_pressure(self, z: float, p_c: float, s: float) -> tuple[float, float]:
         """``(soil_scale, lambda p_1(d))`` (:meth:`soil_scale`; the second 0 where d <= 0)."""
-        p = self.params
-        zc = max(z, 0.0)
-        g1, g0, a_t = self._G_coef
+        g1, g0, a_t, k_p, a_c, W, A_C, H0, load_min = self._balance
+        zc = z if z > 0.0 else 0.0
         # G(z) = A_t(z) (k_p z + 4 m_m z^2 / D_h), A_t = 2 B (z cot(theta) + L_YZ + R_rs sin(theta))  (P1 Eqs. 5-6)
-        G = (g1 * zc + g0) * (p.soil_k_p * zc + a_t * zc * zc)
+        G = (g1 * zc + g0) * (k_p * zc + a_t * zc * zc)
         if G <= 0.0:
             return 1.0, 0.0
         # hovering: lambda G(z) = W - A_C p_c
-        scale = max(p.W - p.A_C * p_c, _LOAD_MIN_FRACTION * p.W) / G
-        d = z - p.vehicle_H0 - s
+        load = W - A_C * p_c
+        scale = (load if load > load_min else load_min) / G
+        d = z - H0 - s
         p1 = 0.0
         if d > 0.0:
             # p_1(d) = k_p d + 4 m_m d^2 / D_hc  (P1 Eq. 6 on the cushion footprint, base soil)
-            p1 = p.soil_k_p * d + self._a_c * d * d
+            p1 = k_p * d + a_c * d * d
             if scale * p1 > p_c:
                 # the plate on the soil: lambda (G(z) + A_C p_1(d)) = W
-                scale = p.W / (G + p.A_C * p1)
+                scale = W / (G + A_C * p1)
         scale = min(max(scale, _SCALE_MIN), _SCALE_MAX)
         return scale, scale * p1
 
