@@ -29,9 +29,11 @@ Figures (docs/performance.md has the definitions, the targets and the recorded n
   with no state and no physics (built in a temporary folder), raw calls; with it
   ``realtime_bound_zero_physics``, the real-time factor 8 such FMUs (the default scenario's
   count) would allow at the default step with a master that cost nothing.
-* ``estimator_step_us``: one sample of the estimator filter (predict + the updates), the
-  component's default; ``estimator_step_us_flow``: the same with the default system's
-  sinkage_model 3 (the flow balance's update every sample).
+* ``estimator_step_us``: one sample of the estimator filter (predict + the updates) as the
+  default system runs it (``heactv.system.vehicle.scenario.estimation_parameters()``: since
+  issue 16 sinkage_model 3 with the heave balance's soil scale, the flow balance's update every
+  sample); ``estimator_step_us_ekf`` / ``_ukf``: the component's default (sinkage_model 2) with
+  the EKF / UKF.
 * ``sweep_speedup_2_workers``: a 16-run sweep (10 s runs) with 1 worker process vs 2 (wall time of
   :func:`heactv.system.studies.sweep.run_tasks` on a started, warmed-up LocalCluster; ``_cold``:
   run_tasks starting its own cluster, worker start and FMU extraction included).  Target >= 1.7.
@@ -578,22 +580,24 @@ def bench_estimator(n: int) -> dict[str, Any]:
         for k in range(1, n + 1):
             x = est.update_discrete(k * T, x, u)
         out[f"estimator_step_us_{label}"] = (time.perf_counter() - t0) / n * 1e6
-    out["estimator_step_us"] = out["estimator_step_us_ekf"]
-    # the default system's sinkage_model 3 (EKF): the flow balance's update every sample
-    est = Estimator(Estimator.params_class(sinkage_model=3))
+    # the default system's estimator: every measurement valid, a pressure and a fan command of the
+    # default run's steady driving (1.3 kPa, the fan at its maximum)
+    from ..vehicle.scenario import estimation_parameters
+    est = Estimator(Estimator.params_class(**estimation_parameters()["estimator"]))
     x = est.initial_state()
     u = est.default_inputs().copy()
     names = [s.name for s in Estimator.inputs]
     for n_valid in ("omega_sprocket_valid", "v_valid", "a_x_valid", "z_valid", "p_cushion_valid"):
         u[names.index(n_valid)] = 1.0
-    u[names.index("p_cushion_meas")] = 2000.0
-    u[names.index("fan_speed_cmd")] = 250.0
+    u[names.index("z_meas")] = 0.07
+    u[names.index("p_cushion_meas")] = 1300.0
+    u[names.index("fan_speed_cmd")] = 300.0
     T = 1.0 / est.params.rate
     x = est.update_discrete(0.0, x, u)
     t0 = time.perf_counter()
     for k in range(1, n + 1):
         x = est.update_discrete(k * T, x, u)
-    out["estimator_step_us_flow"] = (time.perf_counter() - t0) / n * 1e6
+    out["estimator_step_us"] = (time.perf_counter() - t0) / n * 1e6
     return out
 
 
