@@ -36,14 +36,15 @@ def run_case(case: dict) -> dict:
     """One run (a task): fixed step or adaptive; returns times, columns, steps, cost."""
     import warnings
     from heactv.system.engine.adaptive import run_adaptive
-    from heactv.system.engine.master import Master
+    from heactv.system.engine.run import RunOptions, make_master
     s = case["system"]
     cond = s.experiment.stop_condition
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if case["kind"] == "fixed":
-            res = Master(s, step=case["h"], stop_condition=cond, record=VARS).run()
+            # the system's own experiment (its algorithm: Gauss-Seidel for the default scenario) at step h
+            res = make_master(s, s.experiment.replace(step=case["h"]), RunOptions(record=VARS)).run()
             extra = {}
         else:
             res = run_adaptive(s, tolerance=case["tol"], h_min=case["h_min"], h_max=case["h_max"],
@@ -154,8 +155,10 @@ def main(argv=None):
              f"{a.workers} dask worker processes; {wall:.0f} s).", "",
              "System: the plain default system (`default_system(estimation=False)`: truth-fed controller, "
              "6 FMUs), to the stop condition `vehicle.x >= 50`.  Reference: fixed step "
-             f"{a.h_ref * 1e3:g} ms.  Fixed step of the validation study: {a.h_fixed * 1e3:g} ms (Jacobi).  "
-             "Adaptive: `heactv.system.engine.adaptive.run_adaptive` (step doubling on every connected output, "
+             f"{a.h_ref * 1e3:g} ms and the fixed step of the validation study, {a.h_fixed * 1e3:g} ms, both with the "
+             f"system's own algorithm ({s.experiment.algorithm}).  "
+             "Adaptive (Jacobi, the only algorithm it has): `heactv.system.engine.adaptive.run_adaptive` (step "
+             "doubling on every connected output, "
              f"mixed test |d| <= tol + tol |y|, h_min 0.2 ms, h_max {a.h_max * 1e3:g} ms, h0 = 10 ms).  "
              "Errors: |y - y_ref| over the common time span (the reference linearly interpolated at "
              "the run's communication points): time-RMS (first table) and maximum (second table).  "
