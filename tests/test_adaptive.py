@@ -133,3 +133,36 @@ def test_extrapolation_estimate_takes_one_dostep_per_step(test_fmus):
     assert _err(fixed) > err
     with pytest.raises(UsageError, match="estimate"):
         AdaptiveMaster(s, tolerance=0.01, h_min=1e-4, h_max=0.5, estimate="halving")
+
+
+def test_without_rollback_no_state_is_saved_and_each_error_sizes_the_next_step(test_fmus):
+    """rollback=False: one doStep per FMU and step, no fmi2GetFMUstate, every step accepted; the
+    run equals the rollback run wherever that one rejected nothing, and its error stays bounded."""
+    s = oscillator_system(test_fmus, stop=10.0)
+    kw = dict(tolerance=0.01, h_min=1e-4, h_max=0.5, h0=0.01, record=REC, estimate="extrapolation")
+    with_rb = run_adaptive(s, **kw)
+    m = AdaptiveMaster(s, rollback=False, **{k: v for k, v in kw.items() if k != "record"}, record=REC)
+    saved = []
+    m._prepare()
+    for inst in m.instances.values():
+        orig = inst.get_state
+        inst.get_state = lambda orig=orig: saved.append(1) or orig()
+    res = m.run()
+    assert res.status == "completed" and not saved, "no FMU state may be saved without rollback"
+    assert res.adaptive["rejected"] == 0 and res.adaptive["forced"] == 0
+    assert res.dosteps == {"m1": res.steps, "m2": res.steps}
+    # the same steps as the rollback run up to its first rejection (identical decisions there)
+    first_reject = with_rb.adaptive["rejections"][0][0]
+    n = sum(1 for t, _, _ in with_rb.adaptive["history"] if t < first_reject)
+    assert n >= 3 and res.adaptive["history"][:n] == with_rb.adaptive["history"][:n]
+    # and where the rollback run rejects nothing at all, the two runs are the same run
+    loose = dict(kw, tolerance=0.5, h_max=0.05)
+    a, b = run_adaptive(s, **loose), run_adaptive(s, rollback=False, **loose)
+    assert a.adaptive["rejected"] == 0 and a.adaptive["history"] == b.adaptive["history"]
+    np.testing.assert_array_equal(a.column("m1.x"), b.column("m1.x"))
+    # steps above the tolerance are counted, not repeated; the error stays that of the rollback run's order
+    over = [e for _, _, e in res.adaptive["history"] if e > 1.0]
+    assert res.adaptive["over"] == len(over)
+    assert _err(res) <= 2.0 * _err(with_rb) + 1e-3, (_err(res), _err(with_rb))
+    with pytest.raises(UsageError, match="rollback"):
+        AdaptiveMaster(s, tolerance=0.01, h_min=1e-4, h_max=0.5, rollback=False)  # step doubling

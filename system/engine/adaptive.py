@@ -28,7 +28,10 @@ every FMU from the inputs held at their values at ``t``, and the error is that o
 coupling outputs at ``t+H`` against the values the inputs were held at,
 ``err = max_i |y_i(t+H) - y_i(t)| / (atol + rtol |y_i(t)|)``; it is O(H), so the controller's
 exponent is 1.  (One doStep per FMU and attempt instead of three; the state is still saved for
-a rejection.)
+a rejection.)  With ``rollback=False`` as well no state is saved at all: every step is accepted
+and its error only sizes the next one (``H_new`` as above; a step above the tolerance is counted
+in ``result.adaptive["over"]``), the error control of FMUs that cannot get and set their state,
+at the cost of one doStep per FMU and step.  A Discard then ends the run (nothing to retry from).
 
 Communication points are accumulated (``t += H``); the last step ends exactly at the
 stop time.  Multi-rate stepping, Gauss-Seidel and input extrapolation are not combined with it.
@@ -76,6 +79,9 @@ class AdaptiveMaster(Master):
         difference between the coupling outputs predicted for ``t+H`` by the extrapolation the
         step's inputs are held at (zero-order hold: the values at ``t``) and the actual ones
         (1 doStep per FMU; error ~ H, so the controller's exponent is 1).
+    rollback : bool
+        ``False`` (``estimate="extrapolation"`` only): no FMU state is saved and no step is
+        repeated; each step's error sizes the next (module doc).
     """
 
     def __init__(self, system: System, *, tolerance: float, h_min: float, h_max: float, h0: float | None = None,
@@ -83,7 +89,7 @@ class AdaptiveMaster(Master):
                  grow: float = 2.0, shrink: float = 0.2, discard_shrink: float = 0.5, order: int = 1,
                  variables: Sequence[str] | None = None, stop_time: float | None = None,
                  start_time: float | None = None, loop_tolerance: float = 1e-10, estimate: str = "doubling",
-                 **kwargs: Any):
+                 rollback: bool = True, **kwargs: Any):
         for name in ("step", "algorithm", "rates"):
             if name in kwargs:
                 raise UsageError(f"the adaptive master chooses its own step: {name!r} is not an option")
@@ -122,6 +128,9 @@ class AdaptiveMaster(Master):
         if estimate not in ESTIMATES:
             raise UsageError(f"estimate must be one of {', '.join(ESTIMATES)}, got {estimate!r}")
         self.estimate = estimate
+        if not rollback and estimate != "extrapolation":
+            raise UsageError("rollback=False needs estimate=\"extrapolation\" (step doubling repeats the step)")
+        self.rollback = bool(rollback)
         # step doubling: local error O(H^(order+1)); the extrapolation estimate of a zero-order
         # hold: |y(t+H) - y(t)| = O(H)
         self.exponent = 1.0 / (int(order) + 1) if estimate == "doubling" else 1.0
@@ -134,7 +143,7 @@ class AdaptiveMaster(Master):
     def _prepare(self) -> None:
         super()._prepare()
         cannot = [n for n in self.names if not self.fmus[n].capabilities.get("canGetAndSetFMUstate")]
-        if cannot:
+        if cannot and self.rollback:
             raise SystemDescriptionError(f"the adaptive master needs FMUs that can get and set their state "
                                          f"(canGetAndSetFMUstate): {', '.join(cannot)} cannot")
         if self.error_variables is None:
@@ -181,6 +190,15 @@ class AdaptiveMaster(Master):
         self.inputs_now = dict(inputs_now)
         for key, val in inputs_now.items():
             self.acc[key].set(val, t)
+
+    def _factor(self, err: float) -> float:
+        """The controller's step ratio: ``clip(safety * err^(-exponent), shrink, grow)``."""
+        return self.grow if err == 0 else min(self.grow, max(self.shrink, self.safety * err ** -self.exponent))
+
+    def _proposal(self, h: float, h_try: float, rest: float, factor: float) -> float:
+        """The next step after an accepted ``h_try`` (a last step shortened to the remainder
+        ``rest`` does not limit the proposal), in [h_min, h_max]."""
+        return min(self.h_max, max(self.h_min, max(h, h_try) * factor if h_try == rest else h_try * factor))
 
     def _error(self, big: dict, small: dict) -> float:
         err = 0.0
@@ -234,10 +252,13 @@ class AdaptiveMaster(Master):
         res = self.result
         start, stop = self.start, self.stop
         res.status = "running"
-        res.adaptive = {"accepted": 0, "rejected": 0, "discards": 0, "forced": 0,
+        res.adaptive = {"accepted": 0, "rejected": 0, "discards": 0, "forced": 0, "over": 0,
                         "history": self.history, "rejections": self.rejections}
         t, h, k = start, self.h0, 0
         eps = 1e-12 * max(1.0, abs(stop))
+        if not self.rollback:
+            self._forward_loop(observers, rec_keys)
+            return
         while True:
             if self.communication_point(observers, rec_keys, t, k, t >= stop - eps):
                 break
@@ -266,8 +287,7 @@ class AdaptiveMaster(Master):
                                                   log=[m for n in self.names for m in self.instances[n].log][-5:])
                         h = max(self.h_min, h_try * self.discard_shrink)
                         continue
-                    factor = self.grow if err == 0 else min(self.grow, max(self.shrink,
-                                                                           self.safety * err ** -self.exponent))
+                    factor = self._factor(err)
                     if err <= 1.0 or at_floor:
                         if err > 1.0:
                             res.adaptive["forced"] += 1
@@ -278,9 +298,7 @@ class AdaptiveMaster(Master):
                         self.history.append((t, h_try, err))
                         res.adaptive["accepted"] += 1
                         t = stop if h_try == rest else t + h_try
-                        # the controller's proposal (a shortened last step does not limit it)
-                        h = min(self.h_max, max(self.h_min, max(h, h_try) * factor if h_try == rest else
-                                                h_try * factor))
+                        h = self._proposal(h, h_try, rest, factor)
                         break
                     res.adaptive["rejected"] += 1
                     self.rejections.append((t, h_try, err))
@@ -292,6 +310,33 @@ class AdaptiveMaster(Master):
                         self.instances[n].free_state(s)
                     except Exception:  # pragma: no cover
                         pass
+            k += 1
+
+
+    def _forward_loop(self, observers: list[Any], rec_keys: list[tuple[str, str]]) -> None:
+        """``rollback=False``: one extrapolation-estimated step after the other, none repeated;
+        each step's error sizes the next."""
+        res = self.result
+        start, stop = self.start, self.stop
+        t, h, k = start, self.h0, 0
+        eps = 1e-12 * max(1.0, abs(stop))
+        while not self.communication_point(observers, rec_keys, t, k, t >= stop - eps):
+            rest = stop - t
+            h_try = min(h, rest)
+            if rest - h_try < self.h_min and rest <= self.h_max:
+                h_try = rest                      # do not leave a sliver before the stop time
+            held = {key: self.published[key] for key in self.err_keys}
+            if not self._step_all(t, h_try):
+                raise SimulationError(f"an FMU discarded the step from t={t!r} s (h = {h_try!r} s); "
+                                      f"without rollback it cannot be retried", time=t, detail="Discard",
+                                      log=[m for n in self.names for m in self.instances[n].log][-5:])
+            err = self._error(held, {key: self.published[key] for key in self.err_keys})
+            if err > 1.0:
+                res.adaptive["over"] += 1
+            self.history.append((t, h_try, err))
+            res.adaptive["accepted"] += 1
+            t = stop if h_try == rest else t + h_try
+            h = self._proposal(h, h_try, rest, self._factor(err))
             k += 1
 
 
@@ -310,8 +355,8 @@ def run_adaptive(system: System, *, tolerance: float, h_min: float, h_max: float
     """Run ``system`` with the error-controlled step (see the module doc).
 
     ``result.steps`` counts the accepted macro-steps; ``result.adaptive`` holds
-    ``accepted``, ``rejected``, ``discards``, ``forced`` and the ``history`` of accepted
-    steps ``(t, h, err)``.  Other keyword arguments go to :class:`AdaptiveMaster`.
+    ``accepted``, ``rejected``, ``discards``, ``forced``, ``over`` (accepted above the tolerance
+    without rollback) and the ``history`` of accepted steps ``(t, h, err)``.  Other keyword arguments go to :class:`AdaptiveMaster`.
     """
     return AdaptiveMaster(system, tolerance=tolerance, h_min=h_min, h_max=h_max, h0=h0, stop_time=stop_time,
                           stop_condition=stop_condition, record=record, out=out, **kwargs).run()

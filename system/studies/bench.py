@@ -636,7 +636,7 @@ def bench_sweep(n_runs: int, stop_time: float) -> dict[str, Any]:
 
 
 #: the error-controlled step's candidates (tolerance of AdaptiveMaster's extrapolation estimate)
-ADAPTIVE_TOLERANCES = (1.0, 0.3, 0.1, 0.03)
+ADAPTIVE_TOLERANCES = (1.0, 0.3, 0.15, 0.1, 0.03)
 #: the outputs whose largest deviation from the reference is "the error" of a run
 ADAPTIVE_ERROR_VARIABLES = ("vehicle.v", "vehicle.z", "plenum.p_cushion")
 
@@ -650,8 +650,9 @@ def bench_adaptive(system, horizon: float, tolerances: tuple[float, ...] = ADAPT
     same algorithm at a tenth of the step.  The error of a run is the largest relative deviation
     from the reference on the fixed step's grid (linear interpolation of the adaptive run's
     points), each variable scaled by its range in the reference.  Of the adaptive runs
-    (``AdaptiveMaster(estimate="extrapolation")``, one doStep an attempt) with an error at most the
-    fixed step's, the fastest is taken; None when none of the tolerances reaches that error.
+    (``AdaptiveMaster(estimate="extrapolation")``, one doStep an attempt, with and without
+    rollback) with an error at most the fixed step's, the fastest is taken; None when none of the
+    tolerances reaches that error.
     """
     from ..engine.run import RunOptions, make_master
     ex = system.experiment.replace(stop_time=horizon)
@@ -679,10 +680,12 @@ def bench_adaptive(system, horizon: float, tolerances: tuple[float, ...] = ADAPT
 
     e_fixed = error(fixed)
     runs = []
-    for tol in tolerances:
-        res, wall = timed(ex.replace(algorithm="adaptive", tolerance=tol), estimate="extrapolation")
-        runs.append({"tolerance": tol, "error": error(res), "wall_s": wall, "steps": res.steps,
-                     "status": res.status})
+    for rollback in (True, False):
+        for tol in tolerances:
+            res, wall = timed(ex.replace(algorithm="adaptive", tolerance=tol), estimate="extrapolation",
+                              rollback=rollback)
+            runs.append({"tolerance": tol, "rollback": rollback, "error": error(res), "wall_s": wall,
+                         "steps": res.steps, "status": res.status})
     ok = [r for r in runs if r["status"] == "completed" and r["error"] <= e_fixed]
     best = min(ok, key=lambda r: r["wall_s"]) if ok else None
     return {"adaptive_wall_ratio": None if best is None else best["wall_s"] / fixed_wall,
