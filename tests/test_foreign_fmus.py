@@ -323,3 +323,41 @@ def test_compare_with_the_c_propeller_agrees_with_the_baseline(scenario_runs):
     assert set(a) == set(b) and len(a["time"]) == len(b["time"])
     for name in a:
         np.testing.assert_allclose(b[name], a[name], rtol=SCENARIO_RTOL, atol=1e-12, err_msg=name)
+
+
+def _without_state(fmu: Path, out: Path) -> Path:
+    """A copy of ``fmu`` whose modelDescription says canGetAndSetFMUstate="false"."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = (data.replace(b'canGetAndSetFMUstate="true"', b'canGetAndSetFMUstate="false"')
+                            .replace(b'canSerializeFMUstate="true"', b'canSerializeFMUstate="false"'))
+                assert b'canGetAndSetFMUstate="false"' in data
+            dst.writestr(item, data)
+    return out
+
+
+def test_adaptive_step_without_rollback_runs_an_fmu_that_cannot_save_its_state(c_fmus, tmp_path):
+    """The error-controlled step without rollback needs no fmi2GetFMUstate: the C first-order FMU,
+    declared unable to get and set its state, is refused with rollback and runs without it; its
+    step is exact for a held input, so the result is the closed form at every (variable) point."""
+    from heactv.system.engine.adaptive import AdaptiveMaster
+    from heactv.system.engine.errors import SystemDescriptionError
+    from heactv.system.engine.ssp import read_ssp
+    K, tau, x0, u = 3.0, 0.25, -1.0, 1.5
+    fmu = _without_state(c_fmus["first_order"], tmp_path / "first_order.fmu")
+    system = read_ssp(write_first_order_ssp(fmu, tmp_path / "first.ssp", {"K": K, "tau": tau, "x0": x0},
+                                            stop_time=2.0))
+    system.set("first.u", u)
+    kw = dict(tolerance=0.05, h_min=1e-3, h_max=0.5, h0=0.01, variables=["first.y"], estimate="extrapolation",
+              record=["first.y"])
+    with pytest.raises(SystemDescriptionError, match="canGetAndSetFMUstate"):
+        AdaptiveMaster(system, **kw).run()
+    res = AdaptiveMaster(system, rollback=False, **kw).run()
+    assert res.status == "completed" and res.adaptive["rejected"] == 0
+    t, y = np.asarray(res.column("time")), np.asarray(res.column("first.y"))
+    np.testing.assert_allclose(y, K * u + (x0 - K * u) * np.exp(-t / tau), rtol=0, atol=1e-9)
+    h = np.diff(t)
+    # the step follows the change of y: small while it moves fast, grown as it settles
+    assert h[0] < 0.05 and h[-2] > 4 * h[0] and t[-1] == pytest.approx(2.0)
