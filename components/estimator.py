@@ -1456,9 +1456,9 @@ class Estimator(Subsystem):
             if x[_P_OK] > 0.5 and self.z_initialised:
                 # quasi-static sinkage increment of the pressure change since the last valid sample:
                 # dz = -A_C dp G(z) / ((W - A_C p) G'(z)), at the last combined sinkage estimate
-                dz_p = pressure_sinkage_increment(float(self.imm.x[0, 0]), p_m, p_m - x[_P_PREV], p)
-                if p.sinkage_model == 3 and p.cushion_soil == 2 and self.plate_bears(
-                        float(self.imm.x[0, 0]), p_m, float(x[_PLATE])):
+                z_c = float(self.imm.x[0, 0])
+                dz_p = pressure_sinkage_increment(z_c, p_m, p_m - x[_P_PREV], p)
+                if p.sinkage_model == 3 and p.cushion_soil == 2 and self.plate_bears(z_c, p_m, float(x[_PLATE])):
                     # the plate bears on the soil: it carries A_C lambda p_1(d) whatever the pressure, so a
                     # pressure change moves no load onto or off the tracks (soil_scale)
                     dz_p = 0.0

@@ -563,41 +563,30 @@ def bench_isolation(system, n: int, repeats: int) -> dict[str, Any]:
 
 def bench_estimator(n: int) -> dict[str, Any]:
     from ...components.estimator import Estimator
-    out = {}
-    for ftype, label in ((0, "ekf"), (1, "ukf")):
-        try:
-            est = Estimator(Estimator.params_class(filter_type=ftype))
-        except Exception:  # noqa: BLE001
-            if ftype:
-                continue
-            est = Estimator()
+    from ..vehicle.scenario import estimation_parameters
+    names = [s.name for s in Estimator.inputs]
+
+    def per_sample_us(params: dict[str, Any]) -> float:
+        # every measurement valid, a pressure and a fan command of the default run's steady driving
+        # (1.3 kPa, the fan at its maximum); n samples after a first one
+        est = Estimator(Estimator.params_class(**params))
         x = est.initial_state()
         u = est.default_inputs().copy()
-        u[[1, 3, 5, 7]] = 1.0       # every measurement valid
+        for n_valid in ("omega_sprocket_valid", "v_valid", "a_x_valid", "z_valid", "p_cushion_valid"):
+            u[names.index(n_valid)] = 1.0
+        u[names.index("z_meas")] = 0.07
+        u[names.index("p_cushion_meas")] = 1300.0
+        u[names.index("fan_speed_cmd")] = 300.0
         T = 1.0 / est.params.rate
         x = est.update_discrete(0.0, x, u)
         t0 = time.perf_counter()
         for k in range(1, n + 1):
             x = est.update_discrete(k * T, x, u)
-        out[f"estimator_step_us_{label}"] = (time.perf_counter() - t0) / n * 1e6
-    # the default system's estimator: every measurement valid, a pressure and a fan command of the
-    # default run's steady driving (1.3 kPa, the fan at its maximum)
-    from ..vehicle.scenario import estimation_parameters
-    est = Estimator(Estimator.params_class(**estimation_parameters()["estimator"]))
-    x = est.initial_state()
-    u = est.default_inputs().copy()
-    names = [s.name for s in Estimator.inputs]
-    for n_valid in ("omega_sprocket_valid", "v_valid", "a_x_valid", "z_valid", "p_cushion_valid"):
-        u[names.index(n_valid)] = 1.0
-    u[names.index("z_meas")] = 0.07
-    u[names.index("p_cushion_meas")] = 1300.0
-    u[names.index("fan_speed_cmd")] = 300.0
-    T = 1.0 / est.params.rate
-    x = est.update_discrete(0.0, x, u)
-    t0 = time.perf_counter()
-    for k in range(1, n + 1):
-        x = est.update_discrete(k * T, x, u)
-    out["estimator_step_us"] = (time.perf_counter() - t0) / n * 1e6
+        return (time.perf_counter() - t0) / n * 1e6
+
+    # the component's default (sinkage_model 2) with the EKF and the UKF, then the default system's
+    out = {f"estimator_step_us_{label}": per_sample_us({"filter_type": ftype}) for ftype, label in ((0, "ekf"), (1, "ukf"))}
+    out["estimator_step_us"] = per_sample_us(estimation_parameters()["estimator"])
     return out
 
 
